@@ -1,0 +1,149 @@
+"""The Python API: :func:`simulate` a scene, :func:`load_scene` from JSON, :func:`warmup` the kernels."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import numba
+import numpy as np
+
+from .estimators.forward import Progress, run_forward
+from .lower import lower_scene
+from .result import (
+    Provenance,
+    SimulationResult,
+    detector_spectra,
+    fluorophore_tallies,
+    ledgers,
+    work_per_photon,
+)
+from .scene import Scene
+
+
+def package_version() -> str:
+    """Installed version of fluorosim."""
+    try:
+        return version("fluorosim")
+    except PackageNotFoundError:  # running from a source tree
+        return "0+unknown"
+
+
+def load_scene(source: str | Path | dict[str, Any] | Scene) -> Scene:
+    """Validate a scene given as a model, a dict, a JSON string or a path to a JSON file."""
+    if isinstance(source, Scene):
+        return source
+    if isinstance(source, dict):
+        return Scene.model_validate(source)
+    if isinstance(source, Path) or (isinstance(source, str) and not source.lstrip().startswith("{")):
+        return Scene.model_validate_json(Path(source).read_text())
+    return Scene.model_validate_json(source)
+
+
+def scene_sha256(scene: Scene) -> str:
+    """SHA-256 of the scene's canonical JSON (sorted keys, defaults included)."""
+    canonical = json.dumps(scene.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canonical.encode()).hexdigest()
+
+
+def _warnings(scene: Scene, tally) -> list[str]:
+    out = []
+    used = scene.used_wavelengths_nm()
+    lo, hi = float(used.min()), float(used.max())
+    for f in scene.medium.fluorophores:
+        if not f.extinction.covers(lo, hi):
+            out.append(
+                f"fluorophore '{f.name}': extinction given for {f.extinction.wavelength_nm[0]:g}-"
+                f"{f.extinction.wavelength_nm[-1]:g} nm, taken as 0 elsewhere in the used {lo:g}-{hi:g} nm"
+            )
+    trunc = int(tally.fates[6])
+    if trunc:
+        out.append(
+            f"{trunc} of {tally.photons} photons were truncated (more than {scene.max_interactions_per_photon} "
+            "interactions, trapped by total internal reflection, or travelling parallel to an infinite slab); "
+            "they are in ledger['truncated']"
+        )
+    return out
+
+
+def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, seed: int | None = None,
+             threads: int | None = None, progress: Progress | None = None) -> SimulationResult:
+    """Simulate a scene with the forward photon-tracing estimator.
+
+    Parameters
+    ----------
+    scene : Scene, dict, JSON string or path
+        The scene; validated by :class:`~simulator.scene.Scene`.
+    photons, seed : int, optional
+        Override the scene's ``photons`` and ``seed`` (the provenance records the values used).
+    threads : int, optional
+        Numba threads (default: all). The result is bit-identical for any value.
+    progress : callable, optional
+        ``progress(photons_done, photons_total)``.
+
+    Returns
+    -------
+    SimulationResult
+        Ledgers, detector spectra with standard errors, provenance.
+    """
+    scene = load_scene(scene)
+    updates = {}
+    if photons is not None:
+        updates["photons"] = photons
+    if seed is not None:
+        updates["seed"] = seed
+    if updates:
+        scene = Scene.model_validate({**scene.model_dump(), **updates})
+    t0 = time.perf_counter()
+    ki = lower_scene(scene)
+    previous = numba.get_num_threads()
+    n_threads = previous if threads is None else int(threads)
+    numba.set_num_threads(n_threads)
+    try:
+        tally = run_forward(ki, photons=scene.photons, seed=scene.seed, chunk_photons=scene.chunk_photons,
+                            batch_chunks=4 * n_threads, progress=progress)
+    finally:
+        numba.set_num_threads(previous)
+    ledger, ledger_se, energy, energy_se = ledgers(tally)
+    centres = scene.spectral_grid.centres_nm
+    result = SimulationResult(
+        ledger=ledger,
+        ledger_stderr=ledger_se,
+        energy_ledger=energy,
+        energy_ledger_stderr=energy_se,
+        detectors=detector_spectra(tally, [d.name for d in scene.detectors], centres, scene.spectral_grid.step_nm),
+        fluorophores=fluorophore_tallies(tally, [f.name for f in scene.medium.fluorophores]),
+        work=work_per_photon(tally),
+        warnings=_warnings(scene, tally),
+        provenance=Provenance(
+            seed=scene.seed,
+            photons=tally.photons,
+            chunks=tally.chunks,
+            chunk_photons=scene.chunk_photons,
+            estimator="forward",
+            version=package_version(),
+            numba_version=numba.__version__,
+            numpy_version=np.__version__,
+            scene_sha256=scene_sha256(scene),
+            threads=n_threads,
+        ),
+        elapsed_s=time.perf_counter() - t0,
+    )
+    return result
+
+
+def warmup() -> float:
+    """Compile (or load from the numba cache) the transport kernel with a tiny scene; returns seconds taken."""
+    t0 = time.perf_counter()
+    simulate({
+        "geometry": {"kind": "slab", "thickness_cm": 0.1, "n_medium": 1.4},
+        "medium": {"scattering_per_cm": 10.0, "absorption_per_cm": 1.0, "anisotropy": 0.5},
+        "source": {"kind": "pencil", "wavelength_nm": 500.0},
+        "spectral_grid": {"start_nm": 500, "stop_nm": 500, "step_nm": 1},
+        "photons": 10,
+    })
+    return time.perf_counter() - t0

@@ -1,0 +1,1 @@
+"""Estimators: one per file. ``forward`` traces photons from the light to the detectors."""

@@ -1,0 +1,225 @@
+"""Sampling helpers for photon transport, parameterised by uniform numbers.
+
+Every function takes the uniform deviates it needs (``u`` in (0, 1)) instead of a generator, as pbrt's
+``SampleExponential(u, a)`` does, so that each can be tested on a fixed grid of ``u`` against its pdf.
+
+References
+----------
+Wang, Jacques & Zheng, "MCML - Monte Carlo modeling of light transport in multi-layered tissues",
+Comput. Methods Programs Biomed. 47:131 (1995): step sampling, direction update, Fresnel reflectance.
+Henyey & Greenstein, "Diffuse radiation in the galaxy", Astrophys. J. 93:70 (1941).
+Born & Wolf, Principles of Optics, section 1.5 (Fresnel formulae).
+"""
+
+import math
+
+from numba import njit
+
+from .flags import JIT
+
+HG_ISOTROPIC_G = 1e-6
+"""Below this ``|g|`` the Henyey-Greenstein cosine is sampled as isotropic (the inverse CDF is 0/0 at g = 0)."""
+
+
+@njit(**JIT)
+def sample_step(u, mu_t_per_cm):
+    """Sample a free path length from ``p(s) = mu_t exp(-mu_t s)``.
+
+    Parameters
+    ----------
+    u : float
+        Uniform deviate in (0, 1).
+    mu_t_per_cm : float
+        Total attenuation coefficient (cm^-1), >= 0.
+
+    Returns
+    -------
+    float
+        ``-ln(u) / mu_t`` in cm; ``inf`` when ``mu_t == 0``.
+    """
+    if mu_t_per_cm <= 0.0:
+        return math.inf
+    return -math.log(u) / mu_t_per_cm
+
+
+@njit(**JIT)
+def hg_pdf_cos(g, cos_theta):
+    """Henyey-Greenstein density of the scattering cosine on [-1, 1].
+
+    Parameters
+    ----------
+    g : float
+        Anisotropy (mean cosine), in (-1, 1).
+    cos_theta : float
+        Cosine of the scattering angle.
+
+    Returns
+    -------
+    float
+        ``(1 - g^2) / (2 (1 + g^2 - 2 g cos_theta)^(3/2))``, which integrates to 1 over cos_theta in [-1, 1].
+    """
+    return (1.0 - g * g) / (2.0 * (1.0 + g * g - 2.0 * g * cos_theta) ** 1.5)
+
+
+@njit(**JIT)
+def sample_hg_cos(g, u):
+    """Sample the cosine of the scattering angle from the Henyey-Greenstein phase function.
+
+    Parameters
+    ----------
+    g : float
+        Anisotropy in (-1, 1).
+    u : float
+        Uniform deviate in (0, 1).
+
+    Returns
+    -------
+    float
+        ``cos(theta)`` in [-1, 1] by the inverse CDF (MCML eq. 3.28); isotropic ``2u - 1`` for
+        ``|g| < HG_ISOTROPIC_G``.
+    """
+    if abs(g) < HG_ISOTROPIC_G:
+        return 2.0 * u - 1.0
+    tmp = (1.0 - g * g) / (1.0 - g + 2.0 * g * u)
+    c = (1.0 + g * g - tmp * tmp) / (2.0 * g)
+    if c > 1.0:
+        return 1.0
+    if c < -1.0:
+        return -1.0
+    return c
+
+
+@njit(**JIT)
+def fresnel_reflectance(n1, n2, cos_i):
+    """Unpolarized Fresnel reflectance at a smooth interface, with total internal reflection.
+
+    Parameters
+    ----------
+    n1, n2 : float
+        Refractive indices of the incident and transmitting media.
+    cos_i : float
+        Cosine of the angle of incidence, in [0, 1].
+
+    Returns
+    -------
+    reflectance : float
+        Mean of the s and p power reflectances, in [0, 1]; 1 beyond the critical angle; 0 when n1 == n2.
+    cos_t : float
+        Cosine of the refraction angle (0 under total internal reflection).
+    """
+    if n1 == n2:
+        return 0.0, cos_i
+    if cos_i > 1.0:
+        cos_i = 1.0
+    ratio = n1 / n2
+    sin_t2 = ratio * ratio * (1.0 - cos_i * cos_i)
+    if sin_t2 >= 1.0:
+        return 1.0, 0.0
+    cos_t = math.sqrt(1.0 - sin_t2)
+    if cos_i > 1.0 - 1e-12:
+        r = (n1 - n2) / (n1 + n2)
+        return r * r, cos_t
+    rs = (n1 * cos_i - n2 * cos_t) / (n1 * cos_i + n2 * cos_t)
+    rp = (n1 * cos_t - n2 * cos_i) / (n1 * cos_t + n2 * cos_i)
+    return 0.5 * (rs * rs + rp * rp), cos_t
+
+
+@njit(**JIT)
+def sample_cdf(cdf, u):
+    """Sample an index from a discrete distribution given its cumulative sums.
+
+    Parameters
+    ----------
+    cdf : ndarray of float, shape (n,)
+        Non-decreasing cumulative probabilities with ``cdf[-1] == 1``.
+    u : float
+        Uniform deviate in (0, 1).
+
+    Returns
+    -------
+    int
+        The smallest ``i`` with ``u < cdf[i]`` (binary search), so ``P(i) = cdf[i] - cdf[i-1]``; bins of zero
+        probability are never returned.
+    """
+    lo = 0
+    hi = cdf.shape[0] - 1
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if u < cdf[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@njit(**JIT)
+def sample_isotropic(u1, u2):
+    """Sample a direction uniformly on the unit sphere.
+
+    Parameters
+    ----------
+    u1, u2 : float
+        Uniform deviates in (0, 1): ``cos(theta) = 1 - 2 u1``, ``phi = 2 pi u2``.
+
+    Returns
+    -------
+    tuple of float
+        Unit vector ``(x, y, z)``.
+    """
+    cz = 1.0 - 2.0 * u1
+    sz = math.sqrt(max(0.0, 1.0 - cz * cz))
+    phi = 2.0 * math.pi * u2
+    return sz * math.cos(phi), sz * math.sin(phi), cz
+
+
+@njit(**JIT)
+def sample_disk(u1, u2, radius):
+    """Sample a point uniformly on a disk of the given radius centred at the origin.
+
+    Parameters
+    ----------
+    u1, u2 : float
+        Uniform deviates in (0, 1): ``r = radius sqrt(u1)``, ``phi = 2 pi u2``.
+    radius : float
+        Disk radius (cm).
+
+    Returns
+    -------
+    tuple of float
+        ``(a, b)`` coordinates in the disk's plane (cm).
+    """
+    r = radius * math.sqrt(u1)
+    phi = 2.0 * math.pi * u2
+    return r * math.cos(phi), r * math.sin(phi)
+
+
+@njit(**JIT)
+def rotate_direction(ux, uy, uz, cos_t, phi):
+    """Turn a unit direction by polar angle ``acos(cos_t)`` and azimuth ``phi`` about itself.
+
+    Parameters
+    ----------
+    ux, uy, uz : float
+        Current unit direction.
+    cos_t : float
+        Cosine of the deflection angle.
+    phi : float
+        Azimuth of the deflection (radians).
+
+    Returns
+    -------
+    tuple of float
+        New unit direction (MCML eq. 3.30-3.31; the near-pole branch for ``|uz| > 1 - 1e-12``).
+    """
+    sin_t = math.sqrt(max(0.0, 1.0 - cos_t * cos_t))
+    cos_p = math.cos(phi)
+    sin_p = math.sin(phi)
+    if abs(uz) > 1.0 - 1e-12:
+        return sin_t * cos_p, sin_t * sin_p, cos_t * (1.0 if uz > 0.0 else -1.0)
+    tmp = math.sqrt(1.0 - uz * uz)
+    nx = sin_t * (ux * uz * cos_p - uy * sin_p) / tmp + ux * cos_t
+    ny = sin_t * (uy * uz * cos_p + ux * sin_p) / tmp + uy * cos_t
+    nz = -sin_t * cos_p * tmp + uz * cos_t
+    # renormalise to stop round-off from accumulating over thousands of scatterings
+    norm = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
+    return nx * norm, ny * norm, nz * norm

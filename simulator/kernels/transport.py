@@ -1,0 +1,376 @@
+"""Forward (analog) spectral photon transport in a slab or a glass cuvette.
+
+Each photon packet carries unit weight and one wavelength index. Free paths are exponential in the total
+attenuation at that wavelength; an interaction is a Henyey-Greenstein scattering, a background absorption or an
+absorption by fluorophore i, chosen with probabilities mu_s/mu_t, mu_a/mu_t and mu_a,i/mu_t. A photon absorbed by
+fluorophore i is re-emitted with probability QY_i (while fewer than ``max_fluorescence_events`` emissions have
+happened on its path) at a wavelength drawn from i's emission distribution, in an isotropic direction. At every
+interface (ambient/glass, glass/medium, ambient/medium) the photon is reflected with the unpolarized Fresnel
+reflectance (1 beyond the critical angle) or refracted by Snell's law. The analog scheme needs no Russian
+roulette; work per photon is bounded by ``max_interactions`` and by ``max_tir_streak`` consecutive total internal
+reflections without an interaction (light trapped by TIR in a clear box), both tallied as ``truncated``.
+
+References
+----------
+Wang, Jacques & Zheng, Comput. Methods Programs Biomed. 47:131 (1995) (MCML: hop, drop, spin; Fresnel).
+Henyey & Greenstein, Astrophys. J. 93:70 (1941).
+"""
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .flags import JIT, JIT_PARALLEL
+from .rng import next_uniform
+from .sampling import fresnel_reflectance, rotate_direction, sample_cdf, sample_disk, sample_hg_cos, sample_isotropic
+
+# photon fates (ledger categories), in the order of simulator.result.LEDGER_KEYS
+R_SPECULAR = 0
+R_DIFFUSE = 1
+T_UNSCATTERED = 2
+T_DIFFUSE = 3
+ESCAPED_OTHER = 4
+ABSORBED = 5
+TRUNCATED = 6
+N_FATES = 7
+# extra energy tallies after the fates
+E_STOKES = 7
+E_FLUORESCENCE_ESCAPED = 8
+N_ENERGY = 9
+# work counters
+W_INTERACTIONS = 0
+W_SCATTERINGS = 1
+W_INTERFACES = 2
+N_WORK = 3
+
+REGION_MEDIUM = 0
+REGION_WALL = 1
+
+
+@njit(**JIT)
+def _exit_distance(p, d, lo, hi):
+    """Distance from ``p`` (inside the box) along ``d`` to the box surface, and the axis hit (-1: never)."""
+    tmin = math.inf
+    amin = -1
+    for a in range(3):
+        if d[a] > 0.0:
+            t = (hi[a] - p[a]) / d[a]
+        elif d[a] < 0.0:
+            t = (lo[a] - p[a]) / d[a]
+        else:
+            continue
+        if t < tmin:
+            tmin = t
+            amin = a
+    if tmin < 0.0:
+        tmin = 0.0
+    return tmin, amin
+
+
+@njit(**JIT)
+def _entry_distance(p, d, lo, hi):
+    """Distance from ``p`` (outside the box) along ``d`` to where it enters the box, and the axis (-1: misses)."""
+    t_near = -math.inf
+    t_far = math.inf
+    a_near = -1
+    for a in range(3):
+        if d[a] == 0.0:
+            if p[a] < lo[a] or p[a] > hi[a]:
+                return math.inf, -1
+            continue
+        t1 = (lo[a] - p[a]) / d[a]
+        t2 = (hi[a] - p[a]) / d[a]
+        if t1 > t2:
+            t1, t2 = t2, t1
+        if t1 > t_near:
+            t_near = t1
+            a_near = a
+        if t2 < t_far:
+            t_far = t2
+    if a_near < 0 or not (t_near < t_far) or not (t_far > 0.0) or t_near < 0.0:
+        return math.inf, -1
+    return t_near, a_near
+
+
+@njit(**JIT)
+def _interface(d, axis, n1, n2, state):
+    """Reflect or refract direction ``d`` (in place) at a plane of normal ``axis``.
+
+    Returns (transmitted, deterministic): whether the photon crossed, and whether the outcome had probability 1
+    (total internal reflection or an index-matched crossing).
+    """
+    cos_i = abs(d[axis])
+    r, cos_t = fresnel_reflectance(n1, n2, cos_i)
+    if r >= 1.0:
+        d[axis] = -d[axis]
+        return False, True
+    if r > 0.0:
+        if next_uniform(state) < r:
+            d[axis] = -d[axis]
+            return False, False
+        deterministic = False
+    else:
+        deterministic = True
+    if n1 != n2:
+        ratio = n1 / n2
+        for a in range(3):
+            if a != axis:
+                d[a] *= ratio
+        d[axis] = cos_t if d[axis] > 0.0 else -cos_t
+    return True, deterministic
+
+
+@njit(**JIT)
+def _run_chunk(ki, state, n_photons, fates, energy, energy_sq, energy_xy, launched, det_count, det_fluor,
+               fl_abs, fl_emit, fl_sq, work):
+    """Trace ``n_photons`` photons with generator ``state``, adding to this chunk's tallies (in place)."""
+    nf = ki.quantum_yield.shape[0]
+    nd = ki.det_face.shape[0]
+    p = np.empty(3)
+    d = np.empty(3)
+    photon_abs = np.zeros(nf, dtype=np.int64)
+    photon_emit = np.zeros(nf, dtype=np.int64)
+    entry = ki.entry_face
+    entry_axis = entry >> 1
+    two_pi = 2.0 * math.pi
+    for _ in range(n_photons):
+        # ---------------------------------------------------------------- launch
+        if ki.source_line >= 0:
+            w = ki.source_line
+        else:
+            w = sample_cdf(ki.source_cdf, next_uniform(state))
+        e0 = ki.inv_wavelength[w]
+        for a in range(3):
+            p[a] = ki.src_pos[a]
+            d[a] = ki.src_dir[a]
+        if ki.src_radius > 0.0:
+            da, db = sample_disk(next_uniform(state), next_uniform(state), ki.src_radius)
+            for a in range(3):
+                p[a] += da * ki.src_u[a] + db * ki.src_v[a]
+            # slide the point along the beam onto the entry face's outer plane
+            t = (ki.src_pos[entry_axis] - p[entry_axis]) / d[entry_axis]
+            for a in range(3):
+                p[a] += t * d[a]
+            p[entry_axis] = ki.src_pos[entry_axis]
+        entered = False
+        scattered = False
+        n_fl = 0
+        n_int = 0
+        streak = 0
+        stokes = 0.0
+        fate = -1
+        face = entry
+        mu_t = ki.mu_t[w]
+        p_scatter = ki.interact_cdf[w, 0]
+        g = ki.g[w]
+        # first crossing: ambient -> glass or medium, through the entry face
+        n_next = ki.n_wall if ki.has_walls else ki.n_medium
+        crossed, det = _interface(d, entry_axis, ki.n_out[entry], n_next, state)
+        work[W_INTERFACES] += 1
+        region = REGION_WALL if ki.has_walls else REGION_MEDIUM
+        if not crossed:
+            fate = R_SPECULAR
+        elif region == REGION_MEDIUM:
+            entered = True
+        # ---------------------------------------------------------------- transport
+        while fate < 0:
+            if region == REGION_MEDIUM:
+                t_b, axis = _exit_distance(p, d, ki.inner_lo, ki.inner_hi)
+                if mu_t > 0.0:
+                    s = -math.log(next_uniform(state)) / mu_t
+                else:
+                    s = math.inf
+                if s < t_b:
+                    # ------------------------------------------------ interaction
+                    for a in range(3):
+                        p[a] += s * d[a]
+                    n_int += 1
+                    streak = 0
+                    if n_int > ki.max_interactions:
+                        fate = TRUNCATED
+                        break
+                    u = next_uniform(state)
+                    if u < p_scatter:
+                        cos_t = sample_hg_cos(g, next_uniform(state))
+                        phi = two_pi * next_uniform(state)
+                        d[0], d[1], d[2] = rotate_direction(d[0], d[1], d[2], cos_t, phi)
+                        scattered = True
+                        work[W_SCATTERINGS] += 1
+                        continue
+                    k = 1
+                    while k < nf + 1 and u >= ki.interact_cdf[w, k]:
+                        k += 1
+                    if k == 1:
+                        fate = ABSORBED
+                        break
+                    i = k - 2
+                    photon_abs[i] += 1
+                    if n_fl < ki.max_fluorescence_events and next_uniform(state) < ki.quantum_yield[i]:
+                        photon_emit[i] += 1
+                        n_fl += 1
+                        e_old = ki.inv_wavelength[w]
+                        w = sample_cdf(ki.emission_cdf[i], next_uniform(state))
+                        stokes += e_old - ki.inv_wavelength[w]
+                        d[0], d[1], d[2] = sample_isotropic(next_uniform(state), next_uniform(state))
+                        mu_t = ki.mu_t[w]
+                        p_scatter = ki.interact_cdf[w, 0]
+                        g = ki.g[w]
+                        continue
+                    fate = ABSORBED
+                    break
+                # ---------------------------------------------------- boundary of the medium
+                if axis < 0 or t_b == math.inf:
+                    fate = TRUNCATED  # travelling parallel to an infinite slab with nothing to stop it
+                    break
+                for a in range(3):
+                    p[a] += t_b * d[a]
+                if d[axis] > 0.0:
+                    p[axis] = ki.inner_hi[axis]
+                    face = 2 * axis + 1
+                else:
+                    p[axis] = ki.inner_lo[axis]
+                    face = 2 * axis
+                n2 = ki.n_wall if ki.has_walls else ki.n_out[face]
+                crossed, det = _interface(d, axis, ki.n_medium, n2, state)
+                work[W_INTERFACES] += 1
+                if crossed:
+                    if ki.has_walls:
+                        region = REGION_WALL
+                    else:
+                        break  # escaped through `face`
+                elif det:
+                    streak += 1
+                    if streak > ki.max_tir_streak:
+                        fate = TRUNCATED
+                        break
+                else:
+                    streak = 0
+            else:
+                # -------------------------------------------------------- in glass
+                t_out, a_out = _exit_distance(p, d, ki.outer_lo, ki.outer_hi)
+                t_in, a_in = _entry_distance(p, d, ki.inner_lo, ki.inner_hi)
+                if t_in < t_out:
+                    for a in range(3):
+                        p[a] += t_in * d[a]
+                    p[a_in] = ki.inner_lo[a_in] if d[a_in] > 0.0 else ki.inner_hi[a_in]
+                    crossed, det = _interface(d, a_in, ki.n_wall, ki.n_medium, state)
+                    work[W_INTERFACES] += 1
+                    if crossed:
+                        region = REGION_MEDIUM
+                        entered = True
+                        continue
+                else:
+                    if a_out < 0 or t_out == math.inf:
+                        fate = TRUNCATED
+                        break
+                    for a in range(3):
+                        p[a] += t_out * d[a]
+                    if d[a_out] > 0.0:
+                        p[a_out] = ki.outer_hi[a_out]
+                        face = 2 * a_out + 1
+                    else:
+                        p[a_out] = ki.outer_lo[a_out]
+                        face = 2 * a_out
+                    crossed, det = _interface(d, a_out, ki.n_wall, ki.n_out[face], state)
+                    work[W_INTERFACES] += 1
+                    if crossed:
+                        break  # escaped through `face`
+                if det:
+                    streak += 1
+                    if streak > ki.max_tir_streak:
+                        fate = TRUNCATED
+                        break
+                else:
+                    streak = 0
+        # ---------------------------------------------------------------- tally
+        fluoresced = n_fl > 0
+        x = ki.inv_wavelength[w]
+        if fate < 0 or fate == R_SPECULAR:
+            # escaped through `face` (R_SPECULAR: reflected at the very first interface)
+            if fate < 0:
+                if face == entry:
+                    fate = R_DIFFUSE if entered else R_SPECULAR
+                elif face == ki.opposite_face and entered:
+                    fate = T_DIFFUSE if (scattered or fluoresced) else T_UNSCATTERED
+                else:
+                    fate = ESCAPED_OTHER
+            if fluoresced:
+                fates[N_FATES] += 1
+                energy[E_FLUORESCENCE_ESCAPED] += x
+                energy_sq[E_FLUORESCENCE_ESCAPED] += x * x
+                energy_xy[E_FLUORESCENCE_ESCAPED] += x * e0
+            axis = face >> 1
+            b = ki.out_bin[w]
+            for k in range(nd):
+                if ki.det_face[k] != face:
+                    continue
+                r2 = 0.0
+                for a in range(3):
+                    if a != axis:
+                        r2 += (p[a] - ki.det_centre[k, a]) ** 2
+                if r2 <= ki.det_r2[k] and abs(d[axis]) >= ki.det_cos_min[k]:
+                    det_count[k, b] += 1
+                    if fluoresced:
+                        det_fluor[k, b] += 1
+        fates[fate] += 1
+        energy[fate] += x
+        energy_sq[fate] += x * x
+        energy_xy[fate] += x * e0
+        energy[E_STOKES] += stokes
+        energy_sq[E_STOKES] += stokes * stokes
+        energy_xy[E_STOKES] += stokes * e0
+        launched[0] += e0
+        launched[1] += e0 * e0
+        work[W_INTERACTIONS] += n_int
+        for i in range(nf):
+            if photon_abs[i] > 0:
+                fl_abs[i] += photon_abs[i]
+                fl_sq[0, i] += photon_abs[i] * photon_abs[i]
+                fl_emit[i] += photon_emit[i]
+                fl_sq[1, i] += photon_emit[i] * photon_emit[i]
+                photon_abs[i] = 0
+                photon_emit[i] = 0
+
+
+@njit(**JIT_PARALLEL)
+def run_chunks(ki, states, n_photons):
+    """Trace chunks of photons in parallel; each chunk has its own generator state and its own tallies.
+
+    Parameters
+    ----------
+    ki : KernelInputs
+        Lowered scene (:func:`simulator.lower.lower_scene`).
+    states : ndarray of uint64, shape (n_chunks, 4)
+        xoshiro256+ state of each chunk (from :func:`simulator.seeding.chunk_states`).
+    n_photons : ndarray of int64, shape (n_chunks,)
+        Photons in each chunk.
+
+    Returns
+    -------
+    tuple of ndarray
+        Per-chunk tallies, each with leading dimension ``n_chunks``: fates (n, N_FATES + 1; the last column counts
+        photons that fluoresced), energy, energy_sq, energy_xy (n, N_ENERGY), launched (n, 2), det_count and
+        det_fluor (n, nd, nb), fl_abs, fl_emit (n, nf), fl_sq (n, 2, nf), work (n, N_WORK). Because a chunk's
+        result depends only on its state and photon count, the tallies are identical at any thread count.
+    """
+    n = states.shape[0]
+    nd = ki.det_face.shape[0]
+    nb = ki.source_cdf.shape[0]
+    nf = ki.quantum_yield.shape[0]
+    fates = np.zeros((n, N_FATES + 1), dtype=np.int64)
+    energy = np.zeros((n, N_ENERGY))
+    energy_sq = np.zeros((n, N_ENERGY))
+    energy_xy = np.zeros((n, N_ENERGY))
+    launched = np.zeros((n, 2))
+    det_count = np.zeros((n, nd, nb), dtype=np.int64)
+    det_fluor = np.zeros((n, nd, nb), dtype=np.int64)
+    fl_abs = np.zeros((n, nf), dtype=np.int64)
+    fl_emit = np.zeros((n, nf), dtype=np.int64)
+    fl_sq = np.zeros((n, 2, nf), dtype=np.int64)
+    work = np.zeros((n, N_WORK), dtype=np.int64)
+    for c in prange(n):
+        state = states[c].copy()
+        _run_chunk(ki, state, n_photons[c], fates[c], energy[c], energy_sq[c], energy_xy[c], launched[c],
+                   det_count[c], det_fluor[c], fl_abs[c], fl_emit[c], fl_sq[c], work[c])
+    return fates, energy, energy_sq, energy_xy, launched, det_count, det_fluor, fl_abs, fl_emit, fl_sq, work

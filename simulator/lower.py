@@ -1,0 +1,249 @@
+"""Lowering: a validated :class:`~simulator.scene.Scene` becomes kernel arrays, once.
+
+As pbrt's ``Create(ParameterDictionary)`` turns text into the objects integrators use, :func:`lower_scene`
+turns the pydantic scene into a :class:`KernelInputs` named tuple of float64/int64 arrays and scalars that the
+numba kernels read. Nothing downstream looks at the pydantic model.
+
+Spectral discretisation
+-----------------------
+The kernel's wavelength index ``w`` runs over the grid's bins (``0 .. n_bins-1``) and, for a line source, one
+extra entry (``n_bins``) evaluated at the exact line wavelength; ``out_bin[w]`` maps it to the bin it is
+tallied in. Coefficients (mu_a, mu_s, g, extinction) are evaluated at bin centres (or the line) by linear
+interpolation. Source and emission spectra are distributions over bins: the integral of their linear
+interpolant over each bin, normalised to the total area.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .scene import CoefficientSpectrum, PowerLaw, Scene, integrate_bins
+
+LN10 = math.log(10.0)
+MAX_TIR_STREAK = 100_000
+"""Consecutive deterministic (total internal) reflections, with no interaction between them, after which a photon
+is counted as trapped (ledger ``truncated``). Only light that never interacts in 1e5 traversals is affected."""
+
+UNLIMITED = np.iinfo(np.int64).max
+
+
+class KernelInputs(NamedTuple):
+    """Everything the transport kernel reads; see :mod:`simulator.lower` for the spectral indexing.
+
+    Geometry: the medium box ``[inner_lo, inner_hi]`` (infinite laterally for a slab) inside the outer box
+    ``[outer_lo, outer_hi]``; the space between is glass of index ``n_wall`` when ``has_walls``. Faces are coded
+    ``2 * axis + (0 for the low side, 1 for the high side)``.
+    """
+
+    mu_t: np.ndarray  # (nw,) total attenuation, cm^-1
+    interact_cdf: np.ndarray  # (nw, 2 + nf) cumulative P(scatter), P(background abs), P(fluorophore i)
+    g: np.ndarray  # (nw,) HG anisotropy
+    inv_wavelength: np.ndarray  # (nw,) 1/lambda, nm^-1 (photon energy in units of hc / 1 nm)
+    out_bin: np.ndarray  # (nw,) int64 output bin of each wavelength index
+    quantum_yield: np.ndarray  # (nf,)
+    emission_cdf: np.ndarray  # (nf, nb) emission distribution over bins, cumulative
+    source_cdf: np.ndarray  # (nb,) cumulative source photon distribution over bins (spectral source)
+    source_line: int  # wavelength index of a line source, or -1
+    inner_lo: np.ndarray  # (3,)
+    inner_hi: np.ndarray  # (3,)
+    outer_lo: np.ndarray  # (3,)
+    outer_hi: np.ndarray  # (3,)
+    has_walls: int  # 1 if there is glass between the medium and the ambient
+    n_medium: float
+    n_wall: float
+    n_out: np.ndarray  # (6,) ambient index beyond each face
+    entry_face: int
+    opposite_face: int
+    src_pos: np.ndarray  # (3,) beam axis on the entry face's outer plane
+    src_dir: np.ndarray  # (3,) unit propagation direction
+    src_radius: float  # 0 for a pencil
+    src_u: np.ndarray  # (3,) unit vectors spanning the beam's disk (perpendicular to src_dir)
+    src_v: np.ndarray
+    det_face: np.ndarray  # (nd,) int64
+    det_centre: np.ndarray  # (nd, 3)
+    det_r2: np.ndarray  # (nd,) squared aperture radius (inf = whole face)
+    det_cos_min: np.ndarray  # (nd,) cosine of the acceptance half-angle
+    max_fluorescence_events: int
+    max_interactions: int
+    max_tir_streak: int
+
+
+def _coefficient(value, wavelengths: np.ndarray) -> np.ndarray:
+    if isinstance(value, (CoefficientSpectrum,)) or hasattr(value, "wavelength_nm"):
+        return value.at(wavelengths)
+    if isinstance(value, PowerLaw):
+        return value.at(wavelengths)
+    return np.full(wavelengths.shape, float(value))
+
+
+def _cdf(mass: np.ndarray) -> np.ndarray:
+    c = np.cumsum(mass, dtype=float)
+    c /= c[-1]
+    c[-1] = 1.0
+    return np.ascontiguousarray(c)
+
+
+def kernel_wavelengths(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
+    """Wavelength (nm) of each kernel wavelength index, its output bin, and the line index (or -1)."""
+    grid = scene.spectral_grid
+    centres = grid.centres_nm
+    out_bin = np.arange(grid.n_bins, dtype=np.int64)
+    line = -1
+    if scene.source.wavelength_nm is not None:
+        line = grid.n_bins
+        centres = np.append(centres, scene.source.wavelength_nm)
+        out_bin = np.append(out_bin, grid.bin_of(scene.source.wavelength_nm)).astype(np.int64)
+    return centres, out_bin, line
+
+
+def medium_coefficients(scene: Scene, wavelengths: np.ndarray) -> dict[str, np.ndarray]:
+    """Background absorption, scattering, anisotropy and per-fluorophore absorption (cm^-1) at ``wavelengths``."""
+    m = scene.medium
+    mu_a_f = np.zeros((len(m.fluorophores), wavelengths.size))
+    for i, f in enumerate(m.fluorophores):
+        eps = f.extinction.at(wavelengths, outside=0.0)
+        mu_a_f[i] = LN10 * eps * f.concentration_M
+    return {
+        "mu_a": _coefficient(m.absorption_per_cm, wavelengths),
+        "mu_s": _coefficient(m.scattering_per_cm, wavelengths),
+        "g": _coefficient(m.anisotropy, wavelengths),
+        "mu_a_fluorophores": mu_a_f,
+    }
+
+
+def _basis(direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    helper = np.array([1.0, 0.0, 0.0]) if abs(direction[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(direction, helper)
+    u /= np.linalg.norm(u)
+    v = np.cross(direction, u)
+    return u, v
+
+
+def lower_scene(scene: Scene) -> KernelInputs:
+    """Turn a validated scene into :class:`KernelInputs`.
+
+    Parameters
+    ----------
+    scene : Scene
+        A validated scene.
+
+    Returns
+    -------
+    KernelInputs
+        Contiguous float64/int64 arrays and Python scalars, ready for :func:`simulator.kernels.transport.run_chunks`.
+    """
+    grid = scene.spectral_grid
+    wl, out_bin, line = kernel_wavelengths(scene)
+    coef = medium_coefficients(scene, wl)
+    mu_a_f = coef["mu_a_fluorophores"]
+    nf = mu_a_f.shape[0]
+    parts = np.vstack([coef["mu_s"], coef["mu_a"], mu_a_f])  # (2 + nf, nw)
+    mu_t = parts.sum(axis=0)
+    safe = np.where(mu_t > 0, mu_t, 1.0)
+    cdf = np.cumsum(parts, axis=0) / safe
+    cdf[-1] = 1.0
+    cdf[:, mu_t <= 0] = 1.0  # never used: no interaction happens where mu_t = 0
+
+    edges = grid.edges_nm
+    emission = np.ones((nf, grid.n_bins))
+    for i, f in enumerate(scene.medium.fluorophores):
+        mass, _ = integrate_bins(f.emission.wavelength_nm, f.emission.relative, edges)
+        if mass.sum() > 0:
+            emission[i] = _cdf(mass)
+        else:
+            emission[i] = 1.0
+    if line >= 0:
+        source_cdf = np.ones(grid.n_bins)
+    else:
+        sp = scene.source.spectrum
+        values = np.asarray(sp.values, dtype=float)
+        if sp.quantity == "power":
+            values = values * np.asarray(sp.wavelength_nm)  # photons per nm are proportional to power * lambda
+        mass, _ = integrate_bins(sp.wavelength_nm, values, edges)
+        source_cdf = _cdf(mass)
+
+    g = scene.geometry
+    inf = math.inf
+    n_out = np.ones(6)
+    if g.kind == "slab":
+        ts = g.slides.thickness_cm if g.slides else 0.0
+        inner_lo = np.array([-inf, -inf, 0.0])
+        inner_hi = np.array([inf, inf, g.thickness_cm])
+        outer_lo = np.array([-inf, -inf, -ts])
+        outer_hi = np.array([inf, inf, g.thickness_cm + ts])
+        has_walls = 1 if g.slides else 0
+        n_wall = g.slides.n if g.slides else 1.0
+        n_out[4] = g.n_above
+        n_out[5] = g.n_below
+    else:
+        half = 0.5 * np.asarray(g.inner_size_cm, dtype=float)
+        t = g.wall_thickness_cm
+        inner_lo, inner_hi = -half, half.copy()
+        outer_lo, outer_hi = -half - t, half + t
+        has_walls = 1 if t > 0 else 0
+        n_wall = g.n_wall
+        n_out[:] = g.n_outside
+
+    face = scene.source.face or g.entry_face
+    entry = scene.face_index(face)
+    axis, _, sign = scene.face_plane(face)
+    src_pos = np.asarray(scene.source.position_cm or scene.default_face_centre(face), dtype=float)
+    if scene.source.direction is not None:
+        src_dir = np.asarray(scene.source.direction, dtype=float)
+    else:
+        src_dir = np.zeros(3)
+        src_dir[axis] = -sign
+    src_dir /= np.linalg.norm(src_dir)
+    su, sv = _basis(src_dir)
+
+    nd = len(scene.detectors)
+    det_face = np.zeros(nd, dtype=np.int64)
+    det_centre = np.zeros((nd, 3))
+    det_r2 = np.full(nd, inf)
+    det_cos_min = np.zeros(nd)
+    for k, d in enumerate(scene.detectors):
+        det_face[k] = scene.face_index(d.face)
+        det_centre[k] = d.centre_cm or scene.default_face_centre(d.face)
+        if d.aperture_radius_cm is not None:
+            det_r2[k] = d.aperture_radius_cm**2
+        det_cos_min[k] = 0.0 if d.acceptance_half_angle_deg >= 90.0 else math.cos(
+            math.radians(d.acceptance_half_angle_deg))
+
+    max_fl = UNLIMITED if scene.max_fluorescence_events is None else scene.max_fluorescence_events
+    c = np.ascontiguousarray
+    return KernelInputs(
+        mu_t=c(mu_t, dtype=np.float64),
+        interact_cdf=c(cdf.T, dtype=np.float64),
+        g=c(coef["g"], dtype=np.float64),
+        inv_wavelength=c(1.0 / wl, dtype=np.float64),
+        out_bin=c(out_bin, dtype=np.int64),
+        quantum_yield=c([f.quantum_yield for f in scene.medium.fluorophores], dtype=np.float64).reshape(nf),
+        emission_cdf=c(emission, dtype=np.float64).reshape(nf, grid.n_bins),
+        source_cdf=c(source_cdf, dtype=np.float64),
+        source_line=int(line),
+        inner_lo=c(inner_lo, dtype=np.float64),
+        inner_hi=c(inner_hi, dtype=np.float64),
+        outer_lo=c(outer_lo, dtype=np.float64),
+        outer_hi=c(outer_hi, dtype=np.float64),
+        has_walls=int(has_walls),
+        n_medium=float(g.n_medium),
+        n_wall=float(n_wall),
+        n_out=c(n_out, dtype=np.float64),
+        entry_face=int(entry),
+        opposite_face=int(entry ^ 1),
+        src_pos=c(src_pos, dtype=np.float64),
+        src_dir=c(src_dir, dtype=np.float64),
+        src_radius=float(scene.source.radius_cm or 0.0),
+        src_u=c(su, dtype=np.float64),
+        src_v=c(sv, dtype=np.float64),
+        det_face=det_face,
+        det_centre=c(det_centre, dtype=np.float64),
+        det_r2=c(det_r2, dtype=np.float64),
+        det_cos_min=c(det_cos_min, dtype=np.float64),
+        max_fluorescence_events=int(max_fl),
+        max_interactions=int(scene.max_interactions_per_photon),
+        max_tir_streak=int(MAX_TIR_STREAK),
+    )

@@ -1,0 +1,520 @@
+"""The scene model: the one validated boundary between users and the kernels.
+
+A scene is JSON (or a dict) validated by :class:`Scene` (pydantic v2, ``extra="forbid"``, no NaN or infinity,
+units in field names) and then lowered once to kernel arrays by :func:`simulator.lower.lower_scene`.
+
+Coordinates and units
+---------------------
+Lengths in cm, wavelengths in nm, coefficients in cm^-1, concentrations in mol/L, molar extinction in
+M^-1 cm^-1 (decadic: A = epsilon c l, mu_a = ln(10) epsilon c).
+
+* ``slab``: the turbid medium fills ``0 <= z <= thickness_cm`` and is laterally infinite; light enters through
+  the "top" face (the plane z = 0, or z = -slide thickness with slides) travelling towards +z, as in MCML; the
+  "bottom" face is the plane z = thickness_cm (+ slide thickness).
+* ``cuvette``: the inner (liquid) box is centred on the origin, ``|x| <= Lx/2`` etc.; the glass walls add
+  ``wall_thickness_cm`` on every side; faces are named "-x", "+x", "-y", "+y", "-z", "+z" after their outward
+  normals. Light enters through "-x" by default.
+
+Points on faces (``source.position_cm``, ``detectors[].centre_cm``) are 3-vectors on the OUTER surface of that
+face.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, ClassVar, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+MAX_COEFFICIENT_PER_CM = 1e8
+MAX_SPECTRUM_POINTS = 200_000
+WAVELENGTH_RANGE_NM = (100.0, 100_000.0)
+MAX_BINS = 100_000
+MAX_PHOTONS = 10**13
+SLAB_FACES = ("top", "bottom")
+CUVETTE_FACES = ("-x", "+x", "-y", "+y", "-z", "+z")
+ON_FACE_TOLERANCE_CM = 1e-9
+OUTSIDE_GRID_TOLERANCE = 1e-6
+"""Largest fraction of a source or emission spectrum's area that may fall outside the spectral grid."""
+
+
+class StrictModel(BaseModel):
+    """Base model: unknown keys, NaN and infinity are errors."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True)
+
+
+Index = Annotated[float, Field(ge=1.0, le=5.0, description="Refractive index (real part), 1 to 5.")]
+Coefficient = Annotated[float, Field(ge=0.0, le=MAX_COEFFICIENT_PER_CM)]
+Vector3 = tuple[float, float, float]
+
+
+def _check_wavelengths(w: list[float]) -> list[float]:
+    a = np.asarray(w, dtype=float)
+    if a.size < 2:
+        raise ValueError("needs at least 2 points")
+    if np.any(np.diff(a) <= 0):
+        i = int(np.argmax(np.diff(a) <= 0))
+        raise ValueError(f"must be strictly increasing (point {i + 1}: {a[i + 1]} after {a[i]})")
+    lo, hi = WAVELENGTH_RANGE_NM
+    if a[0] < lo or a[-1] > hi:
+        raise ValueError(f"must lie within {lo:g}-{hi:g} nm")
+    return w
+
+
+class _Tabulated(StrictModel):
+    """Common checks of a tabulated function of wavelength: sorted, matching lengths."""
+
+    wavelength_nm: Annotated[list[float], Field(max_length=MAX_SPECTRUM_POINTS)]
+
+    values_field: ClassVar[str] = "values"
+
+    @field_validator("wavelength_nm")
+    @classmethod
+    def _sorted(cls, v: list[float]) -> list[float]:
+        return _check_wavelengths(v)
+
+    @model_validator(mode="after")
+    def _lengths(self):
+        values = getattr(self, self.values_field)
+        if len(values) != len(self.wavelength_nm):
+            raise ValueError(
+                f"'{self.values_field}' has {len(values)} values but 'wavelength_nm' has "
+                f"{len(self.wavelength_nm)}"
+            )
+        return self
+
+    def covers(self, lo_nm: float, hi_nm: float) -> bool:
+        """Whether the tabulated range includes ``[lo_nm, hi_nm]``."""
+        return self.wavelength_nm[0] <= lo_nm + 1e-9 and self.wavelength_nm[-1] >= hi_nm - 1e-9
+
+    def at(self, wavelength_nm: np.ndarray, *, outside: float | None = None) -> np.ndarray:
+        """Linear interpolation at ``wavelength_nm``; ``outside`` (if given) beyond the tabulated range."""
+        v = np.interp(wavelength_nm, self.wavelength_nm, getattr(self, self.values_field), left=outside,
+                      right=outside)
+        return v
+
+
+class CoefficientSpectrum(_Tabulated):
+    """A non-negative coefficient tabulated against wavelength (linear interpolation between points)."""
+
+    values: Annotated[list[Coefficient], Field(max_length=MAX_SPECTRUM_POINTS)]
+
+
+class AnisotropySpectrum(_Tabulated):
+    """Henyey-Greenstein anisotropy g tabulated against wavelength."""
+
+    values: Annotated[list[Annotated[float, Field(gt=-1.0, lt=1.0)]], Field(max_length=MAX_SPECTRUM_POINTS)]
+
+
+class PowerLaw(StrictModel):
+    """Scattering coefficient ``mu_s(lambda) = at_500nm_per_cm * (lambda / 500 nm) ** (-power)``."""
+
+    at_500nm_per_cm: Coefficient
+    power: Annotated[float, Field(ge=-10.0, le=10.0)]
+
+    def at(self, wavelength_nm: np.ndarray) -> np.ndarray:
+        """Evaluate at ``wavelength_nm`` (cm^-1)."""
+        return self.at_500nm_per_cm * (np.asarray(wavelength_nm, dtype=float) / 500.0) ** (-self.power)
+
+
+class ExtinctionSpectrum(_Tabulated):
+    """Decadic molar extinction coefficient (M^-1 cm^-1); zero outside the tabulated range."""
+
+    values_field: ClassVar[str] = "per_M_per_cm"
+    per_M_per_cm: Annotated[list[Annotated[float, Field(ge=0.0, le=1e7)]], Field(max_length=MAX_SPECTRUM_POINTS)]
+
+
+class EmissionSpectrum(_Tabulated):
+    """Relative emission spectrum in photons per nm (any scale); zero outside the tabulated range."""
+
+    values_field: ClassVar[str] = "relative"
+    relative: Annotated[list[Annotated[float, Field(ge=0.0, le=1e300)]], Field(max_length=MAX_SPECTRUM_POINTS)]
+
+    @model_validator(mode="after")
+    def _positive(self):
+        if not any(v > 0 for v in self.relative):
+            raise ValueError("'relative' must have at least one positive value")
+        return self
+
+
+class SourceSpectrum(_Tabulated):
+    """Relative spectrum of the light source (linear interpolation; zero outside the tabulated range).
+
+    ``quantity`` says whether ``values`` are spectral photon flux ("photon", default) or spectral power
+    ("power"); power is converted to photons by multiplying by wavelength.
+    """
+
+    values: Annotated[list[Annotated[float, Field(ge=0.0, le=1e300)]], Field(max_length=MAX_SPECTRUM_POINTS)]
+    quantity: Literal["photon", "power"] = "photon"
+
+    @model_validator(mode="after")
+    def _positive(self):
+        if not any(v > 0 for v in self.values):
+            raise ValueError("'values' must have at least one positive value")
+        return self
+
+
+class Fluorophore(StrictModel):
+    """A fluorescent species: concentration, quantum yield, extinction and emission spectra."""
+
+    name: Annotated[str, Field(min_length=1, max_length=200)]
+    concentration_M: Annotated[float, Field(ge=0.0, le=10.0)]
+    quantum_yield: Annotated[float, Field(ge=0.0, le=1.0)]
+    extinction: ExtinctionSpectrum
+    emission: EmissionSpectrum
+
+
+class Medium(StrictModel):
+    """The turbid, possibly fluorescent, medium inside the slab or cuvette."""
+
+    absorption_per_cm: Coefficient | CoefficientSpectrum = 0.0
+    scattering_per_cm: Coefficient | CoefficientSpectrum | PowerLaw = 0.0
+    anisotropy: Annotated[float, Field(gt=-1.0, lt=1.0)] | AnisotropySpectrum = 0.0
+    fluorophores: Annotated[list[Fluorophore], Field(max_length=64)] = []
+
+    @model_validator(mode="after")
+    def _unique_names(self):
+        names = [f.name for f in self.fluorophores]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"fluorophore names must be unique; repeated: {sorted(dup)}")
+        return self
+
+
+class Slides(StrictModel):
+    """Non-absorbing, non-scattering glass slides on both faces of a slab (as in adding-doubling)."""
+
+    thickness_cm: Annotated[float, Field(gt=0.0, le=100.0)]
+    n: Index
+
+
+class SlabGeometry(StrictModel):
+    """A laterally infinite slab between two ambient media."""
+
+    kind: Literal["slab"]
+    thickness_cm: Annotated[float, Field(gt=0.0, le=1e3)]
+    n_medium: Index
+    n_above: Index = 1.0
+    n_below: Index = 1.0
+    slides: Slides | None = None
+
+    @property
+    def faces(self) -> tuple[str, ...]:
+        """Face names."""
+        return SLAB_FACES
+
+    @property
+    def entry_face(self) -> str:
+        """Default face where light enters."""
+        return "top"
+
+
+class CuvetteGeometry(StrictModel):
+    """A rectangular glass box holding the medium; walls of equal thickness on all six sides."""
+
+    kind: Literal["cuvette"]
+    inner_size_cm: tuple[
+        Annotated[float, Field(gt=0.0, le=1e3)],
+        Annotated[float, Field(gt=0.0, le=1e3)],
+        Annotated[float, Field(gt=0.0, le=1e3)],
+    ]
+    wall_thickness_cm: Annotated[float, Field(ge=0.0, le=100.0)] = 0.0
+    n_wall: Index = 1.5
+    n_medium: Index
+    n_outside: Index = 1.0
+
+    @property
+    def faces(self) -> tuple[str, ...]:
+        """Face names."""
+        return CUVETTE_FACES
+
+    @property
+    def entry_face(self) -> str:
+        """Default face where light enters."""
+        return "-x"
+
+
+Geometry = Annotated[SlabGeometry | CuvetteGeometry, Field(discriminator="kind")]
+
+
+class Source(StrictModel):
+    """A collimated source: a pencil beam, or a uniform (top-hat) circular beam of ``radius_cm``.
+
+    The beam enters through ``face`` (default: the entry face). ``position_cm`` is the point where the beam axis
+    meets the outer surface of that face (default: the face centre); ``direction`` is the propagation direction
+    (normalised here; default: along the inward normal). The beam's disk is perpendicular to ``direction``.
+    """
+
+    kind: Literal["pencil", "beam"]
+    wavelength_nm: Annotated[float, Field(ge=WAVELENGTH_RANGE_NM[0], le=WAVELENGTH_RANGE_NM[1])] | None = None
+    spectrum: SourceSpectrum | None = None
+    radius_cm: Annotated[float, Field(gt=0.0, le=1e3)] | None = None
+    position_cm: Vector3 | None = None
+    direction: Vector3 | None = None
+    face: str | None = None
+
+    @model_validator(mode="after")
+    def _one_spectrum(self):
+        if (self.wavelength_nm is None) == (self.spectrum is None):
+            raise ValueError("give exactly one of 'wavelength_nm' (a line) or 'spectrum'")
+        if self.kind == "beam" and self.radius_cm is None:
+            raise ValueError("a 'beam' source needs 'radius_cm' (> 0); use kind 'pencil' for a zero-width beam")
+        if self.kind == "pencil" and self.radius_cm is not None:
+            raise ValueError("a 'pencil' source has no 'radius_cm'; use kind 'beam'")
+        if self.direction is not None:
+            norm = math.sqrt(sum(c * c for c in self.direction))
+            if not norm > 1e-12:
+                raise ValueError("'direction' must be a non-zero vector")
+            self.direction = tuple(c / norm for c in self.direction)
+        return self
+
+
+class Detector(StrictModel):
+    """Counts photons leaving the outer surface of ``face`` inside a circular aperture and an acceptance cone."""
+
+    name: Annotated[str, Field(min_length=1, max_length=200)]
+    face: str
+    aperture_radius_cm: Annotated[float, Field(gt=0.0, le=1e6)] | None = None
+    acceptance_half_angle_deg: Annotated[float, Field(gt=0.0, le=90.0)] = 90.0
+    centre_cm: Vector3 | None = None
+
+
+class SpectralGrid(StrictModel):
+    """Wavelength bins centred on ``start_nm, start_nm + step_nm, ..., stop_nm`` (each ``step_nm`` wide)."""
+
+    start_nm: Annotated[float, Field(ge=WAVELENGTH_RANGE_NM[0], le=WAVELENGTH_RANGE_NM[1])] = 300.0
+    stop_nm: Annotated[float, Field(ge=WAVELENGTH_RANGE_NM[0], le=WAVELENGTH_RANGE_NM[1])] = 850.0
+    step_nm: Annotated[float, Field(gt=0.0, le=1e5)] = 1.0
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.stop_nm < self.start_nm:
+            raise ValueError("'stop_nm' must be >= 'start_nm'")
+        n = (self.stop_nm - self.start_nm) / self.step_nm
+        if abs(n - round(n)) > 1e-6 * max(1.0, n):
+            raise ValueError("'stop_nm' - 'start_nm' must be a whole number of 'step_nm'")
+        if round(n) + 1 > MAX_BINS:
+            raise ValueError(f"the grid has {round(n) + 1} bins; at most {MAX_BINS} are allowed")
+        return self
+
+    @property
+    def n_bins(self) -> int:
+        """Number of bins."""
+        return int(round((self.stop_nm - self.start_nm) / self.step_nm)) + 1
+
+    @property
+    def centres_nm(self) -> np.ndarray:
+        """Bin centres (nm)."""
+        return self.start_nm + self.step_nm * np.arange(self.n_bins)
+
+    @property
+    def edges_nm(self) -> np.ndarray:
+        """Bin edges (nm), ``n_bins + 1`` values."""
+        return self.start_nm - 0.5 * self.step_nm + self.step_nm * np.arange(self.n_bins + 1)
+
+    def bin_of(self, wavelength_nm: float) -> int | None:
+        """Index of the bin holding ``wavelength_nm`` (lower edge inclusive), or None when off the grid."""
+        i = math.floor((wavelength_nm - (self.start_nm - 0.5 * self.step_nm)) / self.step_nm)
+        if i == self.n_bins and abs(wavelength_nm - (self.stop_nm + 0.5 * self.step_nm)) < 1e-9:
+            i -= 1
+        return i if 0 <= i < self.n_bins else None
+
+
+def integrate_bins(xp: list[float], fp: list[float], edges: np.ndarray) -> tuple[np.ndarray, float]:
+    """Integrate the piecewise-linear interpolant of ``(xp, fp)`` (zero outside) over each bin.
+
+    Parameters
+    ----------
+    xp, fp : sequence of float
+        Tabulated abscissae (strictly increasing) and values.
+    edges : ndarray
+        Bin edges, increasing.
+
+    Returns
+    -------
+    per_bin : ndarray
+        Integral over each bin, ``len(edges) - 1`` values.
+    total : float
+        Integral over the whole tabulated range.
+    """
+    x = np.asarray(xp, dtype=float)
+    f = np.asarray(fp, dtype=float)
+    cum = np.concatenate(([0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(x))))
+
+    def antiderivative(e: np.ndarray) -> np.ndarray:
+        e = np.clip(e, x[0], x[-1])
+        i = np.clip(np.searchsorted(x, e, side="right") - 1, 0, len(x) - 2)
+        dx = e - x[i]
+        slope = (f[i + 1] - f[i]) / (x[i + 1] - x[i])
+        return cum[i] + f[i] * dx + 0.5 * slope * dx * dx
+
+    big = antiderivative(np.asarray(edges, dtype=float))
+    return np.diff(big), float(cum[-1])
+
+
+class Scene(StrictModel):
+    """A complete simulation: geometry, medium, light, detectors, spectral grid and Monte Carlo settings."""
+
+    geometry: Geometry
+    medium: Medium = Medium()
+    source: Source
+    detectors: Annotated[list[Detector], Field(max_length=64)] = []
+    spectral_grid: SpectralGrid = SpectralGrid()
+    photons: Annotated[int, Field(ge=1, le=MAX_PHOTONS)] = 100_000
+    seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
+    max_fluorescence_events: Annotated[int, Field(ge=0, le=10**9)] | None = None
+    max_interactions_per_photon: Annotated[int, Field(ge=10, le=10**9)] = 10_000_000
+    chunk_photons: Annotated[int, Field(ge=1, le=10**8)] = 16_384
+
+    # ------------------------------------------------------------------ cross-field checks
+    @model_validator(mode="after")
+    def _cross_checks(self):
+        self._check_faces()
+        self._check_spectra()
+        return self
+
+    def face_index(self, face: str) -> int:
+        """Kernel face code 0..5 (-x, +x, -y, +y, -z, +z) of a face name."""
+        if self.geometry.kind == "slab":
+            return {"top": 4, "bottom": 5}[face]
+        return CUVETTE_FACES.index(face)
+
+    def face_plane(self, face: str) -> tuple[int, float, int]:
+        """(axis, coordinate of the outer plane in cm, outward sign) of a face."""
+        code = self.face_index(face)
+        axis, side = divmod(code, 2)
+        g = self.geometry
+        if g.kind == "slab":
+            ts = g.slides.thickness_cm if g.slides else 0.0
+            z = -ts if side == 0 else g.thickness_cm + ts
+            return axis, z, (-1 if side == 0 else 1)
+        half = 0.5 * g.inner_size_cm[axis] + g.wall_thickness_cm
+        return axis, (-half if side == 0 else half), (-1 if side == 0 else 1)
+
+    def face_half_extent(self, axis: int) -> float:
+        """Half-extent of the outer box along ``axis`` (inf for a slab's lateral axes)."""
+        g = self.geometry
+        if g.kind == "slab":
+            return math.inf
+        return 0.5 * g.inner_size_cm[axis] + g.wall_thickness_cm
+
+    def _check_point_on_face(self, point: Vector3, face: str, what: str) -> None:
+        axis, plane, _ = self.face_plane(face)
+        if abs(point[axis] - plane) > ON_FACE_TOLERANCE_CM * max(1.0, abs(plane)):
+            raise ValueError(
+                f"{what} {list(point)} is not on the outer surface of face '{face}' "
+                f"(its coordinate {'xyz'[axis]} must be {plane:g} cm)"
+            )
+        for a in range(3):
+            if a != axis and abs(point[a]) > self.face_half_extent(a) * (1 + 1e-12):
+                raise ValueError(
+                    f"{what} {list(point)} lies outside face '{face}' "
+                    f"(|{'xyz'[a]}| must be <= {self.face_half_extent(a):g} cm)"
+                )
+
+    def _check_faces(self) -> None:
+        faces = self.geometry.faces
+        src = self.source
+        face = src.face or self.geometry.entry_face
+        if face not in faces:
+            raise ValueError(f"source.face '{face}' is not a face of a {self.geometry.kind}; use one of {list(faces)}")
+        axis, plane, sign = self.face_plane(face)
+        if src.position_cm is not None:
+            self._check_point_on_face(src.position_cm, face, "source.position_cm")
+        if src.direction is not None:
+            inward = -sign * src.direction[axis]
+            if not inward > 1e-6:
+                raise ValueError(
+                    f"source.direction {list(src.direction)} must point into the {self.geometry.kind} through face "
+                    f"'{face}' (angle to the inward normal < 90 degrees)"
+                )
+        if src.radius_cm is not None and self.geometry.kind == "cuvette":
+            centre = src.position_cm or self.default_face_centre(face)
+            d = src.direction or tuple(float(-sign) if a == axis else 0.0 for a in range(3))
+            cos_in = abs(d[axis])
+            # footprint of a disk perpendicular to d, projected along d: semi-axes r and r/cos
+            reach = src.radius_cm / cos_in
+            for a in range(3):
+                if a != axis and abs(centre[a]) + reach > self.face_half_extent(a) * (1 + 1e-12):
+                    raise ValueError(
+                        f"source.radius_cm {src.radius_cm:g}: the beam footprint leaves face '{face}' "
+                        f"(it must fit within |{'xyz'[a]}| <= {self.face_half_extent(a):g} cm)"
+                    )
+        names = [d.name for d in self.detectors]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"detector names must be unique; repeated: {sorted(dup)}")
+        for i, det in enumerate(self.detectors):
+            if det.face not in faces:
+                raise ValueError(
+                    f"detectors.{i}.face '{det.face}' is not a face of a {self.geometry.kind}; use one of {list(faces)}"
+                )
+            if det.centre_cm is not None:
+                self._check_point_on_face(det.centre_cm, det.face, f"detectors.{i}.centre_cm")
+
+    def default_face_centre(self, face: str) -> Vector3:
+        """Centre of the outer surface of ``face`` (cm)."""
+        axis, plane, _ = self.face_plane(face)
+        return tuple(plane if a == axis else 0.0 for a in range(3))
+
+    def used_wavelengths_nm(self) -> np.ndarray:
+        """Wavelengths a photon can carry: the source line or spectrum's bins, and the fluorescence bins."""
+        grid = self.spectral_grid
+        centres = grid.centres_nm
+        used = np.zeros(grid.n_bins, dtype=bool)
+        extra = []
+        if self.source.wavelength_nm is not None:
+            extra.append(self.source.wavelength_nm)
+        else:
+            mass, _ = integrate_bins(self.source.spectrum.wavelength_nm, self.source.spectrum.values, grid.edges_nm)
+            used |= mass > 0
+        if self.max_fluorescence_events != 0:
+            for f in self.medium.fluorophores:
+                if f.quantum_yield > 0 and f.concentration_M > 0:
+                    mass, _ = integrate_bins(f.emission.wavelength_nm, f.emission.relative, grid.edges_nm)
+                    used |= mass > 0
+        return np.concatenate((centres[used], np.asarray(extra, dtype=float)))
+
+    def _check_spectra(self) -> None:
+        grid = self.spectral_grid
+        lo_edge, hi_edge = grid.edges_nm[0], grid.edges_nm[-1]
+        src = self.source
+        if src.wavelength_nm is not None:
+            if grid.bin_of(src.wavelength_nm) is None:
+                raise ValueError(
+                    f"source.wavelength_nm {src.wavelength_nm:g} is outside spectral_grid "
+                    f"({lo_edge:g}-{hi_edge:g} nm)"
+                )
+        else:
+            self._check_inside_grid(src.spectrum.wavelength_nm, src.spectrum.values, "source.spectrum")
+        if self.max_fluorescence_events != 0:
+            for i, f in enumerate(self.medium.fluorophores):
+                if f.quantum_yield > 0 and f.concentration_M > 0:
+                    self._check_inside_grid(f.emission.wavelength_nm, f.emission.relative,
+                                            f"medium.fluorophores.{i}.emission")
+        used = self.used_wavelengths_nm()
+        lo, hi = float(used.min()), float(used.max())
+        for field in ("absorption_per_cm", "scattering_per_cm", "anisotropy"):
+            value = getattr(self.medium, field)
+            if isinstance(value, _Tabulated) and not value.covers(lo, hi):
+                raise ValueError(
+                    f"medium.{field}: the spectrum covers {value.wavelength_nm[0]:g}-{value.wavelength_nm[-1]:g} nm "
+                    f"but the simulation uses {lo:g}-{hi:g} nm (source and fluorescence wavelengths)"
+                )
+
+    def _check_inside_grid(self, xp: list[float], fp: list[float], what: str) -> None:
+        grid = self.spectral_grid
+        mass, total = integrate_bins(xp, fp, grid.edges_nm)
+        if total <= 0:
+            # a spectrum of isolated positive points has zero area under linear interpolation
+            raise ValueError(f"{what}: the spectrum has zero area")
+        outside = 1.0 - mass.sum() / total
+        if outside > OUTSIDE_GRID_TOLERANCE:
+            raise ValueError(
+                f"{what}: {100 * outside:.3g}% of the spectrum lies outside spectral_grid "
+                f"({grid.edges_nm[0]:g}-{grid.edges_nm[-1]:g} nm); widen the grid"
+            )
+        if mass.sum() <= 0:
+            raise ValueError(f"{what}: the spectrum has no area inside spectral_grid")
