@@ -52,6 +52,7 @@ class KernelInputs(NamedTuple):
     outer_lo: np.ndarray  # (3,)
     outer_hi: np.ndarray  # (3,)
     has_walls: int  # 1 if there is glass between the medium and the ambient
+    slab: int  # 1 for a laterally infinite slab (only the z planes are surfaces)
     n_medium: float
     n_wall: float
     n_out: np.ndarray  # (6,) ambient index beyond each face
@@ -229,6 +230,7 @@ def lower_scene(scene: Scene) -> KernelInputs:
         outer_lo=c(outer_lo, dtype=np.float64),
         outer_hi=c(outer_hi, dtype=np.float64),
         has_walls=int(has_walls),
+        slab=int(g.kind == "slab"),
         n_medium=float(g.n_medium),
         n_wall=float(n_wall),
         n_out=c(n_out, dtype=np.float64),

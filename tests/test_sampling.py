@@ -44,9 +44,9 @@ U_GRID = (np.arange(K) + 0.5) / K
 K2 = 256  # per-axis size of the 2-D product grids (K2**2 = 65536 points)
 U2_GRID = (np.arange(K2) + 0.5) / K2
 
-# Extreme deviates that the generator in simulator.kernels.rng can produce: ((m + 0.5) * 2**-53) for m = 0,
-# and the largest double below 1.
-U_TINY = 2.0**-54
+# Extreme deviates that the generator in simulator.kernels.rng can produce: ((m + 0.5) * 2**-52) for m = 0
+# and m = 2**52 - 1.
+U_TINY = 2.0**-53
 U_BIG = 1.0 - 2.0**-53
 
 
@@ -164,7 +164,7 @@ def test_hg_range_and_monotone_inverse_cdf(g, hg_grid_samples):
     lo, hi = sample_hg_cos(g, U_TINY), sample_hg_cos(g, U_BIG)
     assert -1.0 <= lo <= c[0] and c[-1] <= hi <= 1.0
     # the slope of the inverse CDF is at most 1/min(pdf) = 2 (1+|g|)^3 / (1-g^2) <= 1.6e3 for |g| <= 0.99, so
-    # 2**-54 from either end of (0, 1) moves cos(theta) by < 1e-13 from -1 / +1. Round-off: the inverse CDF
+    # 2**-53 from either end of (0, 1) moves cos(theta) by < 1e-13 from -1 / +1. Round-off: the inverse CDF
     # computes (1 + g^2 - tmp^2)/(2g) with tmp^2 ~ (1 +- g)^2 rounded to ~2 EPS, i.e. ~2 EPS/|g| absolute
     # (1.1e-10 at g = 2e-6; nothing in the isotropic branch).
     tol = 1e-12 + (2.0 * EPS / abs(g) if abs(g) >= HG_ISOTROPIC_G else 0.0)

@@ -17,8 +17,8 @@ from .flags import JIT
 _SHIFT_A = np.uint64(17)
 _ROT = np.uint64(45)
 _ROT_C = np.uint64(64 - 45)
-_SHIFT_53 = np.uint64(11)
-_TWO_M53 = 1.0 / 9007199254740992.0
+_SHIFT_52 = np.uint64(12)
+_TWO_M52 = 1.0 / 4503599627370496.0
 
 
 @njit(**JIT)
@@ -33,8 +33,9 @@ def next_uniform(state):
     Returns
     -------
     float
-        ``((x >> 11) + 0.5) * 2**-53`` where ``x`` is the xoshiro256+ output, so never 0 or 1 and safe for
-        ``log(u)``.
+        ``((x >> 12) + 0.5) * 2**-52`` where ``x`` is the xoshiro256+ output: the top 52 bits centred in their
+        cell, exactly representable, so the result lies in [2**-53, 1 - 2**-53], never 0 or 1, and ``log(u)``
+        is safe. (With 53 bits, ``(2**53 - 1) + 0.5`` would round to ``2**53`` and give exactly 1.)
     """
     s0 = state[0]
     s1 = state[1]
@@ -52,4 +53,4 @@ def next_uniform(state):
     state[1] = s1
     state[2] = s2
     state[3] = s3
-    return (float(result >> _SHIFT_53) + 0.5) * _TWO_M53
+    return (float(result >> _SHIFT_52) + 0.5) * _TWO_M52

@@ -194,8 +194,8 @@ def sample_disk(u1, u2, radius):
 
 
 @njit(**JIT)
-def rotate_direction(ux, uy, uz, cos_t, phi):
-    """Turn a unit direction by polar angle ``acos(cos_t)`` and azimuth ``phi`` about itself.
+def rotate_direction_cs(ux, uy, uz, cos_t, cos_p, sin_p):
+    """Turn a unit direction by the polar angle ``acos(cos_t)`` and an azimuth given by its cosine and sine.
 
     Parameters
     ----------
@@ -203,23 +203,47 @@ def rotate_direction(ux, uy, uz, cos_t, phi):
         Current unit direction.
     cos_t : float
         Cosine of the deflection angle.
-    phi : float
-        Azimuth of the deflection (radians).
+    cos_p, sin_p : float
+        Cosine and sine of the azimuth of the deflection.
 
     Returns
     -------
     tuple of float
-        New unit direction (MCML eq. 3.30-3.31; the near-pole branch for ``|uz| > 1 - 1e-12``).
+        New unit direction (MCML eq. 3.30-3.31; the near-pole branch for ``|uz| > 1 - 1e-12``). One Newton step
+        of renormalisation, ``(3 - |v|^2) / 2``, keeps the length at 1 to rounding without a square root.
     """
     sin_t = math.sqrt(max(0.0, 1.0 - cos_t * cos_t))
-    cos_p = math.cos(phi)
-    sin_p = math.sin(phi)
     if abs(uz) > 1.0 - 1e-12:
         return sin_t * cos_p, sin_t * sin_p, cos_t * (1.0 if uz > 0.0 else -1.0)
     tmp = math.sqrt(1.0 - uz * uz)
-    nx = sin_t * (ux * uz * cos_p - uy * sin_p) / tmp + ux * cos_t
-    ny = sin_t * (uy * uz * cos_p + ux * sin_p) / tmp + uy * cos_t
+    f = sin_t / tmp
+    nx = f * (ux * uz * cos_p - uy * sin_p) + ux * cos_t
+    ny = f * (uy * uz * cos_p + ux * sin_p) + uy * cos_t
     nz = -sin_t * cos_p * tmp + uz * cos_t
-    # renormalise to stop round-off from accumulating over thousands of scatterings
-    norm = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
-    return nx * norm, ny * norm, nz * norm
+    k = 1.5 - 0.5 * (nx * nx + ny * ny + nz * nz)
+    return nx * k, ny * k, nz * k
+
+
+@njit(**JIT)
+def rotate_direction(ux, uy, uz, cos_t, phi):
+    """Turn a unit direction by polar angle ``acos(cos_t)`` and azimuth ``phi`` (radians) about itself.
+
+    See :func:`rotate_direction_cs`, which this calls with ``cos(phi), sin(phi)``.
+    """
+    return rotate_direction_cs(ux, uy, uz, cos_t, math.cos(phi), math.sin(phi))
+
+
+@njit(**JIT)
+def disk_point_to_azimuth(x, y):
+    """Cosine and sine of the azimuth of a point ``(x, y)`` inside the unit disk, without trigonometry.
+
+    A point uniform in the unit disk has a uniform azimuth; ``cos(2 a) = (x^2 - y^2) / r^2`` and
+    ``sin(2 a) = 2 x y / r^2`` are the cosine and sine of twice it, which is uniform too (von Neumann 1951).
+
+    Returns
+    -------
+    tuple of float
+        ``(cos(phi), sin(phi))`` with ``phi`` uniform in [0, 2 pi) when ``(x, y)`` is uniform in the disk.
+    """
+    r2 = x * x + y * y
+    return (x * x - y * y) / r2, 2.0 * x * y / r2

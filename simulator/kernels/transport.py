@@ -23,7 +23,15 @@ from numba import njit, prange
 
 from .flags import JIT, JIT_PARALLEL
 from .rng import next_uniform
-from .sampling import fresnel_reflectance, rotate_direction, sample_cdf, sample_disk, sample_hg_cos, sample_isotropic
+from .sampling import (
+    disk_point_to_azimuth,
+    fresnel_reflectance,
+    rotate_direction_cs,
+    sample_cdf,
+    sample_disk,
+    sample_hg_cos,
+    sample_isotropic,
+)
 
 # photon fates (ledger categories), in the order of simulator.result.LEDGER_KEYS
 R_SPECULAR = 0
@@ -94,6 +102,17 @@ def _entry_distance(p, d, lo, hi):
 
 
 @njit(**JIT)
+def _sample_azimuth(state):
+    """Cosine and sine of a uniform azimuth, from a point drawn uniformly in the unit disk by rejection."""
+    while True:
+        x = 2.0 * next_uniform(state) - 1.0
+        y = 2.0 * next_uniform(state) - 1.0
+        r2 = x * x + y * y
+        if 0.0 < r2 <= 1.0:
+            return disk_point_to_azimuth(x, y)
+
+
+@njit(**JIT)
 def _interface(d, axis, n1, n2, state):
     """Reflect or refract direction ``d`` (in place) at a plane of normal ``axis``.
 
@@ -133,7 +152,6 @@ def _run_chunk(ki, state, n_photons, fates, energy, energy_sq, energy_xy, launch
     photon_emit = np.zeros(nf, dtype=np.int64)
     entry = ki.entry_face
     entry_axis = entry >> 1
-    two_pi = 2.0 * math.pi
     for _ in range(n_photons):
         # ---------------------------------------------------------------- launch
         if ki.source_line >= 0:
@@ -176,7 +194,20 @@ def _run_chunk(ki, state, n_photons, fates, energy, energy_sq, energy_xy, launch
         # ---------------------------------------------------------------- transport
         while fate < 0:
             if region == REGION_MEDIUM:
-                t_b, axis = _exit_distance(p, d, ki.inner_lo, ki.inner_hi)
+                if ki.slab:
+                    # laterally infinite: only the z planes bound the medium
+                    axis = 2
+                    if d[2] > 0.0:
+                        t_b = (ki.inner_hi[2] - p[2]) / d[2]
+                    elif d[2] < 0.0:
+                        t_b = (ki.inner_lo[2] - p[2]) / d[2]
+                    else:
+                        t_b = math.inf
+                        axis = -1
+                    if t_b < 0.0:
+                        t_b = 0.0
+                else:
+                    t_b, axis = _exit_distance(p, d, ki.inner_lo, ki.inner_hi)
                 if mu_t > 0.0:
                     s = -math.log(next_uniform(state)) / mu_t
                 else:
@@ -192,9 +223,10 @@ def _run_chunk(ki, state, n_photons, fates, energy, energy_sq, energy_xy, launch
                         break
                     u = next_uniform(state)
                     if u < p_scatter:
-                        cos_t = sample_hg_cos(g, next_uniform(state))
-                        phi = two_pi * next_uniform(state)
-                        d[0], d[1], d[2] = rotate_direction(d[0], d[1], d[2], cos_t, phi)
+                        # u / p_scatter is uniform in (0, 1) given u < p_scatter: reuse it for the angle
+                        cos_t = sample_hg_cos(g, u / p_scatter)
+                        cos_p, sin_p = _sample_azimuth(state)
+                        d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cos_p, sin_p)
                         scattered = True
                         work[W_SCATTERINGS] += 1
                         continue
