@@ -25,7 +25,7 @@ import math
 from typing import Annotated, ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator, model_validator
 
 MAX_COEFFICIENT_PER_CM = 1e8
 MAX_SPECTRUM_POINTS = 200_000
@@ -156,6 +156,32 @@ class SourceSpectrum(_Tabulated):
         return self
 
 
+def _number_or_table(value) -> str:
+    if isinstance(value, dict) or isinstance(value, BaseModel):
+        keys = value.keys() if isinstance(value, dict) else type(value).model_fields
+        return "power_law" if "at_500nm_per_cm" in keys else "spectrum"
+    return "number"
+
+
+UNION_TAGS = ("number", "spectrum", "power_law")
+"""Tags of the number-or-spectrum unions; they appear in validation error locations and are dropped there."""
+
+CoefficientField = Annotated[
+    Annotated[Coefficient, Tag("number")] | Annotated[CoefficientSpectrum, Tag("spectrum")],
+    Discriminator(_number_or_table),
+]
+ScatteringField = Annotated[
+    Annotated[Coefficient, Tag("number")]
+    | Annotated[CoefficientSpectrum, Tag("spectrum")]
+    | Annotated[PowerLaw, Tag("power_law")],
+    Discriminator(_number_or_table),
+]
+AnisotropyField = Annotated[
+    Annotated[Annotated[float, Field(gt=-1.0, lt=1.0)], Tag("number")] | Annotated[AnisotropySpectrum, Tag("spectrum")],
+    Discriminator(_number_or_table),
+]
+
+
 class Fluorophore(StrictModel):
     """A fluorescent species: concentration, quantum yield, extinction and emission spectra."""
 
@@ -169,9 +195,9 @@ class Fluorophore(StrictModel):
 class Medium(StrictModel):
     """The turbid, possibly fluorescent, medium inside the slab or cuvette."""
 
-    absorption_per_cm: Coefficient | CoefficientSpectrum = 0.0
-    scattering_per_cm: Coefficient | CoefficientSpectrum | PowerLaw = 0.0
-    anisotropy: Annotated[float, Field(gt=-1.0, lt=1.0)] | AnisotropySpectrum = 0.0
+    absorption_per_cm: CoefficientField = 0.0
+    scattering_per_cm: ScatteringField = 0.0
+    anisotropy: AnisotropyField = 0.0
     fluorophores: Annotated[list[Fluorophore], Field(max_length=64)] = []
 
     @model_validator(mode="after")
