@@ -20,12 +20,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .scene import CoefficientSpectrum, PowerLaw, Scene, integrate_bins
+from .scene import AnisotropySpectrum, CoefficientSpectrum, PowerLaw, Scene, integrate_bins
 
 LN10 = math.log(10.0)
-MAX_TIR_STREAK = 100_000
-"""Consecutive deterministic (total internal) reflections, with no interaction between them, after which a photon
-is counted as trapped (ledger ``truncated``). Only light that never interacts in 1e5 traversals is affected."""
+MAX_INTERFACE_STREAK = 100_000
+"""Consecutive interface events (reflections or crossings) with no interaction between them after which a photon is
+counted as trapped (ledger ``truncated``). Light that can leave does so in a few events; light whose ``n sin(theta)``
+exceeds every ambient index in a clear box or slab never can, and would otherwise bounce forever."""
 
 UNLIMITED = np.iinfo(np.int64).max
 
@@ -69,13 +70,12 @@ class KernelInputs(NamedTuple):
     det_cos_min: np.ndarray  # (nd,) cosine of the acceptance half-angle
     max_fluorescence_events: int
     max_interactions: int
-    max_tir_streak: int
+    max_interface_streak: int
 
 
-def _coefficient(value, wavelengths: np.ndarray) -> np.ndarray:
-    if isinstance(value, (CoefficientSpectrum,)) or hasattr(value, "wavelength_nm"):
-        return value.at(wavelengths)
-    if isinstance(value, PowerLaw):
+def _coefficient(value: float | CoefficientSpectrum | AnisotropySpectrum | PowerLaw,
+                 wavelengths: np.ndarray) -> np.ndarray:
+    if isinstance(value, (CoefficientSpectrum, AnisotropySpectrum, PowerLaw)):
         return value.at(wavelengths)
     return np.full(wavelengths.shape, float(value))
 
@@ -160,10 +160,8 @@ def lower_scene(scene: Scene) -> KernelInputs:
         source_cdf = np.ones(grid.n_bins)
     else:
         sp = scene.source.spectrum
-        values = np.asarray(sp.values, dtype=float)
-        if sp.quantity == "power":
-            values = values * np.asarray(sp.wavelength_nm)  # photons per nm are proportional to power * lambda
-        mass, _ = integrate_bins(sp.wavelength_nm, values, edges)
+        # photons per nm are proportional to power * lambda
+        mass, _ = integrate_bins(sp.wavelength_nm, sp.values, edges, times_x=sp.quantity == "power")
         source_cdf = _cdf(mass)
 
     g = scene.geometry
@@ -247,5 +245,5 @@ def lower_scene(scene: Scene) -> KernelInputs:
         det_cos_min=c(det_cos_min, dtype=np.float64),
         max_fluorescence_events=int(max_fl),
         max_interactions=int(scene.max_interactions_per_photon),
-        max_tir_streak=int(MAX_TIR_STREAK),
+        max_interface_streak=int(MAX_INTERFACE_STREAK),
     )

@@ -205,7 +205,7 @@ class Medium(StrictModel):
         names = [f.name for f in self.fluorophores]
         dup = {n for n in names if names.count(n) > 1}
         if dup:
-            raise ValueError(f"fluorophore names must be unique; repeated: {sorted(dup)}")
+            raise ValueError(f"fluorophores: names must be unique; repeated: {sorted(dup)}")
         return self
 
 
@@ -348,7 +348,8 @@ class SpectralGrid(StrictModel):
         return i if 0 <= i < self.n_bins else None
 
 
-def integrate_bins(xp: list[float], fp: list[float], edges: np.ndarray) -> tuple[np.ndarray, float]:
+def integrate_bins(xp: list[float], fp: list[float], edges: np.ndarray, *, times_x: bool = False
+                   ) -> tuple[np.ndarray, float]:
     """Integrate the piecewise-linear interpolant of ``(xp, fp)`` (zero outside) over each bin.
 
     Parameters
@@ -357,6 +358,9 @@ def integrate_bins(xp: list[float], fp: list[float], edges: np.ndarray) -> tuple
         Tabulated abscissae (strictly increasing) and values.
     edges : ndarray
         Bin edges, increasing.
+    times_x : bool
+        Integrate ``f(x) * x`` instead of ``f(x)`` (exactly: the integrand is quadratic on each segment); used to
+        turn a spectral power distribution into photons per bin.
 
     Returns
     -------
@@ -367,14 +371,23 @@ def integrate_bins(xp: list[float], fp: list[float], edges: np.ndarray) -> tuple
     """
     x = np.asarray(xp, dtype=float)
     f = np.asarray(fp, dtype=float)
-    cum = np.concatenate(([0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(x))))
+    slope_all = np.diff(f) / np.diff(x)
+
+    def segment(i: np.ndarray, dx: np.ndarray) -> np.ndarray:
+        # integral over [x_i, x_i + dx] of f_i + s t (times x_i + t when times_x)
+        fi, si = f[i], slope_all[i]
+        if not times_x:
+            return fi * dx + 0.5 * si * dx * dx
+        xi = x[i]
+        return fi * xi * dx + 0.5 * (fi + si * xi) * dx * dx + si * dx**3 / 3.0
+
+    seg = np.arange(len(x) - 1)
+    cum = np.concatenate(([0.0], np.cumsum(segment(seg, np.diff(x)))))
 
     def antiderivative(e: np.ndarray) -> np.ndarray:
         e = np.clip(e, x[0], x[-1])
         i = np.clip(np.searchsorted(x, e, side="right") - 1, 0, len(x) - 2)
-        dx = e - x[i]
-        slope = (f[i + 1] - f[i]) / (x[i + 1] - x[i])
-        return cum[i] + f[i] * dx + 0.5 * slope * dx * dx
+        return cum[i] + segment(i, e - x[i])
 
     big = antiderivative(np.asarray(edges, dtype=float))
     return np.diff(big), float(cum[-1])
@@ -471,7 +484,7 @@ class Scene(StrictModel):
         names = [d.name for d in self.detectors]
         dup = {n for n in names if names.count(n) > 1}
         if dup:
-            raise ValueError(f"detector names must be unique; repeated: {sorted(dup)}")
+            raise ValueError(f"detectors: names must be unique; repeated: {sorted(dup)}")
         for i, det in enumerate(self.detectors):
             if det.face not in faces:
                 raise ValueError(

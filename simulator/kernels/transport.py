@@ -7,8 +7,9 @@ fluorophore i is re-emitted with probability QY_i (while fewer than ``max_fluore
 happened on its path) at a wavelength drawn from i's emission distribution, in an isotropic direction. At every
 interface (ambient/glass, glass/medium, ambient/medium) the photon is reflected with the unpolarized Fresnel
 reflectance (1 beyond the critical angle) or refracted by Snell's law. The analog scheme needs no Russian
-roulette; work per photon is bounded by ``max_interactions`` and by ``max_tir_streak`` consecutive total internal
-reflections without an interaction (light trapped by TIR in a clear box), both tallied as ``truncated``.
+roulette; work per photon is bounded by ``max_interactions`` and by ``max_interface_streak`` consecutive interface
+events without an interaction (light trapped by total internal reflection in a clear box, or in a clear slab
+with its slides, where ``n sin(theta)`` exceeds the ambient index), both tallied as ``truncated``.
 
 References
 ----------
@@ -116,28 +117,23 @@ def _sample_azimuth(state):
 def _interface(d, axis, n1, n2, state):
     """Reflect or refract direction ``d`` (in place) at a plane of normal ``axis``.
 
-    Returns (transmitted, deterministic): whether the photon crossed, and whether the outcome had probability 1
-    (total internal reflection or an index-matched crossing).
+    Returns whether the photon crossed. A random number is drawn only when 0 < R < 1.
     """
     cos_i = abs(d[axis])
     r, cos_t = fresnel_reflectance(n1, n2, cos_i)
     if r >= 1.0:
         d[axis] = -d[axis]
-        return False, True
-    if r > 0.0:
-        if next_uniform(state) < r:
-            d[axis] = -d[axis]
-            return False, False
-        deterministic = False
-    else:
-        deterministic = True
+        return False
+    if r > 0.0 and next_uniform(state) < r:
+        d[axis] = -d[axis]
+        return False
     if n1 != n2:
         ratio = n1 / n2
         for a in range(3):
             if a != axis:
                 d[a] *= ratio
         d[axis] = cos_t if d[axis] > 0.0 else -cos_t
-    return True, deterministic
+    return True
 
 
 @njit(**JIT)
@@ -184,7 +180,7 @@ def _run_chunk(ki, state, n_photons, fates, energy, energy_sq, energy_xy, launch
         g = ki.g[w]
         # first crossing: ambient -> glass or medium, through the entry face
         n_next = ki.n_wall if ki.has_walls else ki.n_medium
-        crossed, det = _interface(d, entry_axis, ki.n_out[entry], n_next, state)
+        crossed = _interface(d, entry_axis, ki.n_out[entry], n_next, state)
         work[W_INTERFACES] += 1
         region = REGION_WALL if ki.has_walls else REGION_MEDIUM
         if not crossed:
@@ -264,20 +260,16 @@ def _run_chunk(ki, state, n_photons, fates, energy, energy_sq, energy_xy, launch
                     p[axis] = ki.inner_lo[axis]
                     face = 2 * axis
                 n2 = ki.n_wall if ki.has_walls else ki.n_out[face]
-                crossed, det = _interface(d, axis, ki.n_medium, n2, state)
+                crossed = _interface(d, axis, ki.n_medium, n2, state)
                 work[W_INTERFACES] += 1
+                if crossed and not ki.has_walls:
+                    break  # escaped through `face`
+                streak += 1
+                if streak > ki.max_interface_streak:
+                    fate = TRUNCATED
+                    break
                 if crossed:
-                    if ki.has_walls:
-                        region = REGION_WALL
-                    else:
-                        break  # escaped through `face`
-                elif det:
-                    streak += 1
-                    if streak > ki.max_tir_streak:
-                        fate = TRUNCATED
-                        break
-                else:
-                    streak = 0
+                    region = REGION_WALL
             else:
                 # -------------------------------------------------------- in glass
                 t_out, a_out = _exit_distance(p, d, ki.outer_lo, ki.outer_hi)
@@ -286,12 +278,11 @@ def _run_chunk(ki, state, n_photons, fates, energy, energy_sq, energy_xy, launch
                     for a in range(3):
                         p[a] += t_in * d[a]
                     p[a_in] = ki.inner_lo[a_in] if d[a_in] > 0.0 else ki.inner_hi[a_in]
-                    crossed, det = _interface(d, a_in, ki.n_wall, ki.n_medium, state)
+                    crossed = _interface(d, a_in, ki.n_wall, ki.n_medium, state)
                     work[W_INTERFACES] += 1
                     if crossed:
                         region = REGION_MEDIUM
                         entered = True
-                        continue
                 else:
                     if a_out < 0 or t_out == math.inf:
                         fate = TRUNCATED
@@ -304,17 +295,14 @@ def _run_chunk(ki, state, n_photons, fates, energy, energy_sq, energy_xy, launch
                     else:
                         p[a_out] = ki.outer_lo[a_out]
                         face = 2 * a_out
-                    crossed, det = _interface(d, a_out, ki.n_wall, ki.n_out[face], state)
+                    crossed = _interface(d, a_out, ki.n_wall, ki.n_out[face], state)
                     work[W_INTERFACES] += 1
                     if crossed:
                         break  # escaped through `face`
-                if det:
-                    streak += 1
-                    if streak > ki.max_tir_streak:
-                        fate = TRUNCATED
-                        break
-                else:
-                    streak = 0
+                streak += 1
+                if streak > ki.max_interface_streak:
+                    fate = TRUNCATED
+                    break
         # ---------------------------------------------------------------- tally
         fluoresced = n_fl > 0
         x = ki.inv_wavelength[w]
