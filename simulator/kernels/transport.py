@@ -78,6 +78,18 @@ def _exit_distance(p, d, lo, hi):
 
 
 @njit(**JIT)
+def _move_to_exit_plane(p, d, t, axis, lo, hi):
+    """Move ``p`` by ``t`` along ``d`` onto the box face it leaves through (snapped exactly); return the face code."""
+    for a in range(3):
+        p[a] += t * d[a]
+    if d[axis] > 0.0:
+        p[axis] = hi[axis]
+        return 2 * axis + 1
+    p[axis] = lo[axis]
+    return 2 * axis
+
+
+@njit(**JIT)
 def _entry_distance(p, d, lo, hi):
     """Distance from ``p`` (outside the box) along ``d`` to where it enters the box, and the axis (-1: misses)."""
     t_near = -math.inf
@@ -251,14 +263,7 @@ def _run_chunk(ki, state, n_photons, fates, energy, energy_sq, energy_xy, launch
                 if axis < 0 or t_b == math.inf:
                     fate = TRUNCATED  # travelling parallel to an infinite slab with nothing to stop it
                     break
-                for a in range(3):
-                    p[a] += t_b * d[a]
-                if d[axis] > 0.0:
-                    p[axis] = ki.inner_hi[axis]
-                    face = 2 * axis + 1
-                else:
-                    p[axis] = ki.inner_lo[axis]
-                    face = 2 * axis
+                face = _move_to_exit_plane(p, d, t_b, axis, ki.inner_lo, ki.inner_hi)
                 n2 = ki.n_wall if ki.has_walls else ki.n_out[face]
                 crossed = _interface(d, axis, ki.n_medium, n2, state)
                 work[W_INTERFACES] += 1
@@ -287,14 +292,7 @@ def _run_chunk(ki, state, n_photons, fates, energy, energy_sq, energy_xy, launch
                     if a_out < 0 or t_out == math.inf:
                         fate = TRUNCATED
                         break
-                    for a in range(3):
-                        p[a] += t_out * d[a]
-                    if d[a_out] > 0.0:
-                        p[a_out] = ki.outer_hi[a_out]
-                        face = 2 * a_out + 1
-                    else:
-                        p[a_out] = ki.outer_lo[a_out]
-                        face = 2 * a_out
+                    face = _move_to_exit_plane(p, d, t_out, a_out, ki.outer_lo, ki.outer_hi)
                     crossed = _interface(d, a_out, ki.n_wall, ki.n_out[face], state)
                     work[W_INTERFACES] += 1
                     if crossed:
