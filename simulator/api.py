@@ -105,7 +105,7 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
     numba.set_num_threads(n_threads)
     try:
         tally = run_forward(ki, photons=scene.photons, seed=scene.seed, chunk_photons=scene.chunk_photons,
-                            batch_chunks=4 * n_threads, progress=progress)
+                            threads=n_threads, progress=progress)
     finally:
         numba.set_num_threads(previous)
     ledger, ledger_se, energy, energy_se = ledgers(tally)

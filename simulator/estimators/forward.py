@@ -6,6 +6,7 @@ per-chunk tallies are added in chunk order, so the result does not depend on the
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 import numpy as np
@@ -19,8 +20,14 @@ Progress = Callable[[int, int], None]
 """Callback ``progress(photons_done, photons_total)``, called after every batch of chunks."""
 
 
-def run_forward(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int, batch_chunks: int,
-                progress: Progress | None = None) -> Tally:
+BATCH_SECONDS = 0.5
+"""Target duration of one kernel call: the granularity of progress reports (and, later, cancellation)."""
+MAX_BATCH_BYTES = 64 * 2**20
+"""Cap on the per-chunk detector tallies one kernel call may allocate."""
+
+
+def run_forward(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int, threads: int = 1,
+                batch_chunks: int | None = None, progress: Progress | None = None) -> Tally:
     """Trace ``photons`` photons of the lowered scene ``ki`` and return the summed tallies.
 
     Parameters
@@ -29,19 +36,35 @@ def run_forward(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int
         Lowered scene.
     photons, seed, chunk_photons : int
         Run size, scene seed and chunk size (see :mod:`simulator.seeding`).
-    batch_chunks : int
-        Chunks per kernel call (does not change the result).
+    threads : int
+        Numba threads in use. Batches start at one chunk per thread and grow (up to 16 per thread, and within
+        ``MAX_BATCH_BYTES``) to last about ``BATCH_SECONDS``: more chunks per call balance the threads better
+        (numba splits a ``prange`` statically). The batch size does not change the result.
+    batch_chunks : int, optional
+        A fixed number of chunks per kernel call instead (tests use it to show that it does not matter).
     progress : callable, optional
         ``progress(done, total)`` after each batch.
     """
     sizes = chunk_sizes(photons, chunk_photons)
     tally = Tally(n_detectors=ki.det_face.shape[0], n_bins=ki.source_cdf.shape[0],
                   n_fluorophores=ki.quantum_yield.shape[0])
-    for first in range(0, sizes.size, batch_chunks):
-        n = sizes[first:first + batch_chunks]
+    bytes_per_chunk = 16 * max(1, ki.det_face.shape[0]) * ki.source_cdf.shape[0] + 1024
+    max_batch = max(threads, min(16 * threads, MAX_BATCH_BYTES // bytes_per_chunk))
+    batch = batch_chunks or threads
+    first = 0
+    while first < sizes.size:
+        n = sizes[first:first + batch]
         states = chunk_states(seed, first, n.size)
+        t0 = time.perf_counter()
         raw = run_chunks(ki, states, np.ascontiguousarray(n))
+        dt = time.perf_counter() - t0
         tally.add_chunks(raw, n)
+        first += n.size
         if progress is not None:
             progress(tally.photons, photons)
+        if batch_chunks:
+            continue
+        per_chunk = dt / n.size
+        wanted = int(BATCH_SECONDS / per_chunk) if per_chunk > 0 else max_batch
+        batch = max(threads, min(max_batch, (wanted // threads) * threads, 2 * batch))
     return tally

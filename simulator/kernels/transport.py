@@ -151,7 +151,33 @@ def _interface(d, axis, n1, n2, state):
 @njit(**JIT)
 def _run_chunk(ki, state, n_photons, fates, energy, energy_sq, energy_xy, launched, det_count, det_fluor,
                fl_abs, fl_emit, fl_sq, work):
-    """Trace ``n_photons`` photons with generator ``state``, adding to this chunk's tallies (in place)."""
+    """Trace one chunk into private tallies, then add them to this chunk's output rows once.
+
+    The output rows of neighbouring chunks share cache lines; adding into them photon by photon from two threads
+    made the threads invalidate each other's caches (a 2-thread run could be slower than 1 thread).
+    """
+    own = (np.zeros_like(fates), np.zeros_like(energy), np.zeros_like(energy_sq), np.zeros_like(energy_xy),
+           np.zeros_like(launched), np.zeros_like(det_count), np.zeros_like(det_fluor), np.zeros_like(fl_abs),
+           np.zeros_like(fl_emit), np.zeros_like(fl_sq), np.zeros_like(work))
+    _trace_photons(ki, state, n_photons, own[0], own[1], own[2], own[3], own[4], own[5], own[6], own[7], own[8],
+                   own[9], own[10])
+    fates += own[0]
+    energy += own[1]
+    energy_sq += own[2]
+    energy_xy += own[3]
+    launched += own[4]
+    det_count += own[5]
+    det_fluor += own[6]
+    fl_abs += own[7]
+    fl_emit += own[8]
+    fl_sq += own[9]
+    work += own[10]
+
+
+@njit(**JIT)
+def _trace_photons(ki, state, n_photons, fates, energy, energy_sq, energy_xy, launched, det_count, det_fluor,
+                   fl_abs, fl_emit, fl_sq, work):
+    """Trace ``n_photons`` photons with generator ``state``, adding to the given tallies (in place)."""
     nf = ki.quantum_yield.shape[0]
     nd = ki.det_face.shape[0]
     p = np.empty(3)
