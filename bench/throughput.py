@@ -15,9 +15,10 @@ Method: the JIT is warmed up first (:func:`simulator.warmup`). Pilot runs (doubl
 estimate the rate; each timed run then traces enough photons to last at least ``--seconds`` (2 s; 0.5 s with
 ``--quick``) AND to give every thread at least ``--chunks-per-thread`` chunks (8; 2 with ``--quick``) of
 ``chunk_photons`` (16384, the scene default); if a timed run still falls short of ``--seconds``, the photon count
-is raised and the configuration timed again. Photon counts are whole batches: the forward estimator calls the
-kernel in batches of 4 x threads chunks, and numba splits each batch's ``prange`` statically (4 consecutive chunks
-per thread), so threads wait for each other at the end of every batch and balance is decided per batch. Each
+is raised and the configuration timed again. Photon counts are whole multiples of 4 x threads chunks: the forward
+estimator calls the kernel in batches of chunks (starting at one chunk per thread, growing to about 0.5 s and at
+most 16 chunks per thread), numba splits each batch's ``prange`` statically, so threads wait for each other at the
+end of every batch and balance is decided per batch. Each
 configuration is timed ``--repeats`` times (3); the best and the median are reported. A run's time is the wall
 time of the :func:`simulator.simulate` call (validation and lowering included; well under 1 ms here).
 Interaction events/s is ``result.work["interactions_per_photon"] * photons / elapsed``.
@@ -148,7 +149,7 @@ def plan_photons(scene: dict, threads: int, seconds: float, chunks_per_thread: i
     """Photons (whole chunks) for a run of >= ``seconds`` with >= ``chunks_per_thread`` chunks per thread.
 
     Pilot runs double from one chunk per thread until one lasts a quarter of ``seconds`` (so fixed per-call costs
-    do not bias the rate estimate); the plan then aims 25 % above ``seconds``, in whole batches of 4 x threads
+    do not bias the rate estimate); the plan then aims 25 % above ``seconds``, in whole multiples of 4 x threads
     chunks.
     """
     photons = CHUNK * threads
@@ -159,7 +160,7 @@ def plan_photons(scene: dict, threads: int, seconds: float, chunks_per_thread: i
         photons *= 2
     want = pilot["photons_per_s"] * seconds * 1.25
     chunks = max(math.ceil(want / CHUNK), chunks_per_thread * threads)
-    batch = 4 * threads  # chunks per kernel call in the forward estimator: avoid a partial last batch
+    batch = 4 * threads  # a multiple of the thread count: no thread idles on a short last batch
     chunks = math.ceil(chunks / batch) * batch
     return int(chunks * CHUNK)
 
