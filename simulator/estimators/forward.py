@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
+import numba
 import numpy as np
 
 from ..kernels.transport import run_chunks
@@ -56,7 +57,8 @@ def run_forward(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int
         n = sizes[first:first + batch]
         states = chunk_states(seed, first, n.size)
         t0 = time.perf_counter()
-        raw = run_chunks(ki, states, np.ascontiguousarray(n))
+        with numba.parallel_chunksize(1):  # threads take chunks as they finish (chunk costs vary widely)
+            raw = run_chunks(ki, states, np.ascontiguousarray(n))
         dt = time.perf_counter() - t0
         tally.add_chunks(raw, n)
         first += n.size
