@@ -16,7 +16,8 @@ M^-1 cm^-1 (decadic: A = epsilon c l, mu_a = ln(10) epsilon c).
   normals. Light enters through "-x" by default.
 
 Points on faces (``source.position_cm``, ``detectors[].centre_cm``) are 3-vectors on the OUTER surface of that
-face.
+face, or 2-vectors of the in-plane coordinates (the face's other two axes in x, y, z order: x, y for a slab face),
+which validation turns into the 3-vector.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ class StrictModel(BaseModel):
 Index = Annotated[float, Field(ge=1.0, le=5.0, description="Refractive index (real part), 1 to 5.")]
 Coefficient = Annotated[float, Field(ge=0.0, le=MAX_COEFFICIENT_PER_CM)]
 Vector3 = tuple[float, float, float]
+FacePoint = tuple[float, float, float] | tuple[float, float]
 
 
 def _check_wavelengths(w: list[float]) -> list[float]:
@@ -277,7 +279,7 @@ class Source(StrictModel):
     wavelength_nm: Annotated[float, Field(ge=WAVELENGTH_RANGE_NM[0], le=WAVELENGTH_RANGE_NM[1])] | None = None
     spectrum: SourceSpectrum | None = None
     radius_cm: Annotated[float, Field(gt=0.0, le=1e3)] | None = None
-    position_cm: Vector3 | None = None
+    position_cm: FacePoint | None = None
     direction: Vector3 | None = None
     face: str | None = None
 
@@ -304,7 +306,7 @@ class Detector(StrictModel):
     face: str
     aperture_radius_cm: Annotated[float, Field(gt=0.0, le=1e6)] | None = None
     acceptance_half_angle_deg: Annotated[float, Field(gt=0.0, le=90.0)] = 90.0
-    centre_cm: Vector3 | None = None
+    centre_cm: FacePoint | None = None
 
 
 class SpectralGrid(StrictModel):
@@ -461,6 +463,7 @@ class Scene(StrictModel):
             raise ValueError(f"source.face '{face}' is not a face of a {self.geometry.kind}; use one of {list(faces)}")
         axis, plane, sign = self.face_plane(face)
         if src.position_cm is not None:
+            src.position_cm = self._on_face(src.position_cm, face)
             self._check_point_on_face(src.position_cm, face, "source.position_cm")
         if src.direction is not None:
             inward = -sign * src.direction[axis]
@@ -491,7 +494,16 @@ class Scene(StrictModel):
                     f"detectors.{i}.face '{det.face}' is not a face of a {self.geometry.kind}; use one of {list(faces)}"
                 )
             if det.centre_cm is not None:
+                det.centre_cm = self._on_face(det.centre_cm, det.face)
                 self._check_point_on_face(det.centre_cm, det.face, f"detectors.{i}.centre_cm")
+
+    def _on_face(self, point: FacePoint, face: str) -> Vector3:
+        """A 3-vector for a point given in 3-D or by its two in-plane coordinates on ``face``'s outer plane."""
+        if len(point) == 3:
+            return tuple(float(c) for c in point)
+        axis, plane, _ = self.face_plane(face)
+        others = iter(point)
+        return tuple(plane if a == axis else float(next(others)) for a in range(3))
 
     def default_face_centre(self, face: str) -> Vector3:
         """Centre of the outer surface of ``face`` (cm)."""

@@ -36,3 +36,20 @@ def test_direction_is_normalised_once():
     })
     assert scene.source.direction == (0.0, 0.0, 1.0)
     assert Scene.model_validate_json(scene.model_dump_json()).source.direction == (0.0, 0.0, 1.0)
+
+
+def test_points_on_faces_may_be_given_by_their_in_plane_coordinates():
+    base = {"geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 2.0, 3.0], "wall_thickness_cm": 0.1,
+                         "n_medium": 1.33},
+            "source": {"kind": "pencil", "wavelength_nm": 500.0, "position_cm": [0.1, 0.2]},
+            "detectors": [{"name": "side", "face": "+y", "centre_cm": [0.3, -0.4]}]}
+    scene = Scene.model_validate(base)
+    # "-x" face: its outer plane is x = -(1/2 + 0.1); the in-plane axes are y, z
+    assert scene.source.position_cm == (-0.6, 0.1, 0.2)
+    # "+y" face: y = 2/2 + 0.1; in-plane axes x, z
+    assert scene.detectors[0].centre_cm == (0.3, 1.1, -0.4)
+    three_d = {**base, "source": {**base["source"], "position_cm": [-0.6, 0.1, 0.2]},
+               "detectors": [{"name": "side", "face": "+y", "centre_cm": [0.3, 1.1, -0.4]}]}
+    assert Scene.model_validate(three_d) == scene
+    with pytest.raises(ValueError, match="outside face"):
+        Scene.model_validate({**base, "source": {**base["source"], "position_cm": [1.5, 0.0]}})
