@@ -55,10 +55,20 @@ def _warnings(scene: Scene, tally) -> list[str]:
     used = scene.used_wavelengths_nm()
     lo, hi = float(used.min()), float(used.max())
     for f in scene.medium.fluorophores:
-        if not f.extinction.covers(lo, hi):
+        if f.dye is None and not f.extinction.covers(lo, hi):
             out.append(
                 f"fluorophore '{f.name}': extinction given for {f.extinction.wavelength_nm[0]:g}-"
                 f"{f.extinction.wavelength_nm[-1]:g} nm, taken as 0 elsewhere in the used {lo:g}-{hi:g} nm"
+            )
+    for r in scene.records_used:
+        if r.get("role") not in ("excitation", "absorption"):
+            continue
+        lo_r, hi_r = r["range_nm"]
+        outside = used[(used < lo_r - 1e-9) | (used > hi_r + 1e-9)]
+        if outside.size:
+            out.append(
+                f"{r['field']}: '{r['id']}' {r['role']} ({r['variant']}) is measured over {lo_r:g}-{hi_r:g} nm; "
+                f"taken as 0 at {outside.size} used wavelengths ({outside.min():g}-{outside.max():g} nm)"
             )
     trunc = int(tally.fates[6])
     if trunc:
@@ -130,6 +140,7 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
             numpy_version=np.__version__,
             scene_sha256=scene_sha256(scene),
             threads=n_threads,
+            records=scene.records_used,
         ),
         elapsed_s=time.perf_counter() - t0,
     )

@@ -107,8 +107,11 @@ def medium_coefficients(scene: Scene, wavelengths: np.ndarray) -> dict[str, np.n
     for i, f in enumerate(m.fluorophores):
         eps = f.extinction.at(wavelengths, outside=0.0)
         mu_a_f[i] = LN10 * eps * f.concentration_M
+    mu_a = _coefficient(m.absorption_per_cm, wavelengths)
+    if m.solvent_absorption_per_cm is not None:
+        mu_a = mu_a + m.solvent_absorption_per_cm.at(wavelengths)
     return {
-        "mu_a": _coefficient(m.absorption_per_cm, wavelengths),
+        "mu_a": mu_a,
         "mu_s": _coefficient(m.scattering_per_cm, wavelengths),
         "g": _coefficient(m.anisotropy, wavelengths),
         "mu_a_fluorophores": mu_a_f,

@@ -65,6 +65,8 @@ class Provenance(BaseModel):
     numpy_version: str
     scene_sha256: str
     threads: int
+    records: list[dict] = []
+    """Spectra-database records (id, version, role, variant, measured range, licence) the scene used."""
 
 
 class SimulationResult(BaseModel):

@@ -23,7 +23,7 @@ which validation turns into the 3-vector.
 from __future__ import annotations
 
 import math
-from typing import Annotated, ClassVar, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator, model_validator
@@ -185,13 +185,22 @@ AnisotropyField = Annotated[
 
 
 class Fluorophore(StrictModel):
-    """A fluorescent species: concentration, quantum yield, extinction and emission spectra."""
+    """A fluorescent species: concentration, quantum yield, extinction and emission spectra.
+
+    Given as ``{"dye": ID, "concentration_M": c}`` (optionally ``dye_version``, ``quantum_yield``,
+    ``extinction_peak_per_M_per_cm``, ``name``), the rest is filled in from the spectra database before
+    validation (:mod:`simulator.resolve`); ``extinction_peak_per_M_per_cm`` then rescales the extinction spectrum
+    so that its value at the record's peak wavelength is the given one.
+    """
 
     name: Annotated[str, Field(min_length=1, max_length=200)]
     concentration_M: Annotated[float, Field(ge=0.0, le=10.0)]
     quantum_yield: Annotated[float, Field(ge=0.0, le=1.0)]
     extinction: ExtinctionSpectrum
     emission: EmissionSpectrum
+    dye: Annotated[str, Field(min_length=1, max_length=100)] | None = None
+    dye_version: Annotated[int, Field(ge=1)] | None = None
+    extinction_peak_per_M_per_cm: Annotated[float, Field(gt=0.0, le=1e7)] | None = None
 
 
 class Medium(StrictModel):
@@ -201,6 +210,12 @@ class Medium(StrictModel):
     scattering_per_cm: ScatteringField = 0.0
     anisotropy: AnisotropyField = 0.0
     fluorophores: Annotated[list[Fluorophore], Field(max_length=64)] = []
+    solvent: Annotated[str, Field(min_length=1, max_length=100)] | None = None
+    """A solvent record of the spectra database: adds its absorption and sets ``geometry.n_medium`` if absent."""
+    solvent_version: Annotated[int, Field(ge=1)] | None = None
+    solvent_absorption_variant: Annotated[str, Field(min_length=1, max_length=100)] | None = None
+    solvent_absorption_per_cm: CoefficientSpectrum | None = None
+    """Filled in from the database (resampled onto the grid); added to ``absorption_per_cm``."""
 
     @model_validator(mode="after")
     def _unique_names(self):
@@ -223,7 +238,7 @@ class SlabGeometry(StrictModel):
 
     kind: Literal["slab"]
     thickness_cm: Annotated[float, Field(gt=0.0, le=1e3)]
-    n_medium: Index
+    n_medium: Index | None = None
     n_above: Index = 1.0
     n_below: Index = 1.0
     slides: Slides | None = None
@@ -250,7 +265,7 @@ class CuvetteGeometry(StrictModel):
     ]
     wall_thickness_cm: Annotated[float, Field(ge=0.0, le=100.0)] = 0.0
     n_wall: Index = 1.5
-    n_medium: Index
+    n_medium: Index | None = None
     n_outside: Index = 1.0
 
     @property
@@ -408,10 +423,24 @@ class Scene(StrictModel):
     max_fluorescence_events: Annotated[int, Field(ge=0, le=10**9)] | None = None
     max_interactions_per_photon: Annotated[int, Field(ge=10, le=10**9)] = 10_000_000
     chunk_photons: Annotated[int, Field(ge=1, le=10**8)] = 16_384
+    records_used: list[dict[str, Any]] = []
+    """Database records behind the scene's spectra (filled in by :mod:`simulator.resolve`)."""
 
     # ------------------------------------------------------------------ cross-field checks
+    @model_validator(mode="before")
+    @classmethod
+    def _resolve_references(cls, data):
+        from .resolve import has_references, resolve_references
+
+        if isinstance(data, dict) and has_references(data):
+            return resolve_references(data)
+        return data
+
     @model_validator(mode="after")
     def _cross_checks(self):
+        if self.geometry.n_medium is None:
+            raise ValueError("geometry.n_medium: required (a number from 1 to 5), unless medium.solvent names a "
+                             "solvent whose refractive index is in the database")
         self._check_faces()
         self._check_spectra()
         return self
@@ -547,7 +576,7 @@ class Scene(StrictModel):
                                             f"medium.fluorophores.{i}.emission")
         used = self.used_wavelengths_nm()
         lo, hi = float(used.min()), float(used.max())
-        for field in ("absorption_per_cm", "scattering_per_cm", "anisotropy"):
+        for field in ("absorption_per_cm", "solvent_absorption_per_cm", "scattering_per_cm", "anisotropy"):
             value = getattr(self.medium, field)
             if isinstance(value, _Tabulated) and not value.covers(lo, hi):
                 raise ValueError(

@@ -1,0 +1,145 @@
+"""Scenes by id: fluorophores named by ``dye`` and media named by ``solvent`` are filled in from the spectra database.
+
+:func:`resolve_references` runs before the scene model validates (``Scene``'s "before" validator). It looks the
+records up (newest version unless ``dye_version`` / ``solvent_version`` is given), resamples their spectra onto
+the scene's spectral grid by linear interpolation (zero outside the measured range), and writes them inline, so
+the validated scene, its hash and its JSON hold exactly what is simulated. ``records_used`` lists every record,
+version, role and variant taken, with its measured range; the simulation result carries it in its provenance and
+warns when a wavelength the simulation uses falls outside a measured range.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+
+SPECTRUM_KEYS = ("extinction", "emission")
+
+
+def has_references(data: dict) -> bool:
+    """Whether a raw scene dict names a dye or a solvent that still has to be looked up."""
+    medium = data.get("medium")
+    if not isinstance(medium, dict):
+        return False
+    if medium.get("solvent") is not None and medium.get("solvent_absorption_per_cm") is None:
+        return True
+    fls = medium.get("fluorophores")
+    return isinstance(fls, list) and any(
+        isinstance(f, dict) and f.get("dye") is not None and not all(k in f for k in SPECTRUM_KEYS) for f in fls)
+
+
+def _grid_points(data: dict) -> np.ndarray | None:
+    from .scene import SpectralGrid
+
+    try:
+        grid = SpectralGrid.model_validate(data.get("spectral_grid") or {})
+    except ValueError:
+        return None  # the scene's own validation reports the grid
+    points = [grid.edges_nm[0], grid.edges_nm[-1], *grid.centres_nm]
+    src = data.get("source")
+    if isinstance(src, dict) and isinstance(src.get("wavelength_nm"), (int, float)):
+        points.append(float(src["wavelength_nm"]))
+    return np.unique(np.asarray(points, dtype=float))
+
+
+def _reference_wavelength(data: dict, points: np.ndarray) -> float:
+    src = data.get("source")
+    if isinstance(src, dict) and isinstance(src.get("wavelength_nm"), (int, float)):
+        return float(src["wavelength_nm"])
+    return float(0.5 * (points[0] + points[-1]))
+
+
+def resolve_references(data: dict, repository=None) -> dict:
+    """Return a copy of the raw scene ``data`` with dye and solvent references replaced by inline spectra.
+
+    Raises
+    ------
+    ValueError
+        Naming the field: an unknown id or version, a variant that does not exist, or a value the record lacks
+        (quantum yield, extinction scale) that the scene must supply.
+    """
+    from spectra_db import SpectraError, SpectraRepository, resample
+    from spectra_db.importers import relative_to_extinction
+
+    points = _grid_points(data)
+    if points is None:
+        return data
+    data = copy.deepcopy(data)
+    repo = repository or SpectraRepository()
+    used = list(data.get("records_used") or [])
+    medium = data["medium"]
+    grid = points.tolist()
+
+    def spectrum(record_id, role, variant, version, field):
+        try:
+            s = repo.spectrum(record_id, role, variant=variant, version=version)
+        except SpectraError as exc:
+            raise ValueError(f"{field}: {exc}") from None
+        used.append({"field": field, "id": record_id, "version": version, "role": role, "variant": s.variant,
+                     "range_nm": list(s.range_nm), "units": s.units, "license": s.license})
+        return s
+
+    for i, f in enumerate(medium.get("fluorophores") or []):
+        if not isinstance(f, dict) or f.get("dye") is None or all(k in f for k in SPECTRUM_KEYS):
+            continue
+        field = f"medium.fluorophores.{i}"
+        dye = f["dye"]
+        try:
+            rec = repo.get(str(dye), f.get("dye_version"))
+        except SpectraError as exc:
+            raise ValueError(f"{field}.dye: {exc}") from None
+        if rec.kind not in ("protein", "dye"):
+            raise ValueError(f"{field}.dye: '{dye}' is a {rec.kind}, not a fluorophore")
+        if f.get("quantum_yield") is None and rec.quantum_yield is None:
+            raise ValueError(f"{field}: the database has no quantum yield for '{dye}'; give 'quantum_yield' (0 to 1)")
+        exc_s = spectrum(rec.id, "excitation", None, rec.version, f"{field}.extinction")
+        override = f.get("extinction_peak_per_M_per_cm")
+        peak_nm = rec.extinction_peak_nm
+        if exc_s.units == "relative":
+            peak = override if override is not None else rec.extinction_peak_per_M_per_cm
+            if peak is None:
+                raise ValueError(f"{field}: the database has only a relative excitation spectrum and no peak "
+                                 f"extinction for '{dye}'; give 'extinction_peak_per_M_per_cm'")
+            eps = relative_to_extinction(exc_s.wavelength_nm, exc_s.values, float(peak), peak_nm)
+        elif override is not None:
+            eps = relative_to_extinction(exc_s.wavelength_nm, exc_s.values, float(override), peak_nm)
+        else:
+            eps = np.asarray(exc_s.values)
+        em_s = spectrum(rec.id, "emission", None, rec.version, f"{field}.emission")
+        eps_grid, _ = resample(exc_s.wavelength_nm, eps, points)
+        em_grid, _ = resample(em_s.wavelength_nm, em_s.values, points)
+        f.setdefault("name", rec.id)
+        if f.get("quantum_yield") is None:
+            f["quantum_yield"] = rec.quantum_yield
+        f["dye_version"] = rec.version
+        f["extinction"] = {"wavelength_nm": grid, "per_M_per_cm": eps_grid.tolist()}
+        f["emission"] = {"wavelength_nm": grid, "relative": em_grid.tolist()}
+
+    solvent = medium.get("solvent")
+    if solvent is not None and medium.get("solvent_absorption_per_cm") is None:
+        try:
+            rec = repo.get(str(solvent), medium.get("solvent_version"))
+        except SpectraError as exc:
+            raise ValueError(f"medium.solvent: {exc}") from None
+        if rec.kind != "solvent":
+            raise ValueError(f"medium.solvent: '{solvent}' is a {rec.kind}, not a solvent")
+        medium["solvent_version"] = rec.version
+        ab = spectrum(rec.id, "absorption", medium.get("solvent_absorption_variant"), rec.version,
+                      "medium.solvent_absorption_per_cm")
+        medium["solvent_absorption_variant"] = ab.variant
+        mu, _ = resample(ab.wavelength_nm, ab.values, points)
+        medium["solvent_absorption_per_cm"] = {"wavelength_nm": grid, "values": mu.tolist()}
+        geometry = data.get("geometry")
+        if isinstance(geometry, dict) and geometry.get("n_medium") is None:
+            n_s = spectrum(rec.id, "refractive_index", None, rec.version, "geometry.n_medium")
+            at = _reference_wavelength(data, points)
+            n, outside = resample(n_s.wavelength_nm, n_s.values, [at])
+            if outside[0] or not math.isfinite(n[0]) or n[0] < 1.0:
+                raise ValueError(f"geometry.n_medium: the refractive index of '{solvent}' is measured over "
+                                 f"{n_s.range_nm[0]:g}-{n_s.range_nm[1]:g} nm, not at {at:g} nm; give 'n_medium'")
+            geometry["n_medium"] = round(float(n[0]), 6)
+            used[-1]["at_nm"] = at
+    data["records_used"] = used
+    return data

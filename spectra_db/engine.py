@@ -1,0 +1,79 @@
+"""Engine setup: the only place that knows which database is behind the URL.
+
+The URL comes from ``FLUOROSIM_DATABASE_URL``; the default is an SQLite file ``spectra.db`` in the user's data
+directory (``platformdirs.user_data_dir("fluorosim")``). On first use the database is created, migrated to the
+newest Alembic revision and seeded with the shipped catalog. SQLite connections get ``journal_mode=WAL`` and
+``foreign_keys=ON``; nothing else in the package depends on the dialect.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from pathlib import Path
+
+from sqlalchemy import Engine, create_engine, event
+from sqlalchemy.engine import make_url
+
+ENV_URL = "FLUOROSIM_DATABASE_URL"
+_engines: dict[str, Engine] = {}
+_ready: set[str] = set()
+_lock = threading.Lock()
+
+
+def default_url() -> str:
+    """The database URL: ``$FLUOROSIM_DATABASE_URL`` or the SQLite file in the user's data directory."""
+    url = os.environ.get(ENV_URL)
+    if url:
+        return url
+    from platformdirs import user_data_dir
+
+    folder = Path(user_data_dir("fluorosim", appauthor=False))
+    return f"sqlite:///{folder / 'spectra.db'}"
+
+
+def _sqlite_pragmas(dbapi_connection, _record) -> None:
+    cursor = dbapi_connection.cursor()
+    cursor.execute("PRAGMA journal_mode=WAL")
+    cursor.execute("PRAGMA foreign_keys=ON")
+    cursor.close()
+
+
+def make_engine(url: str) -> Engine:
+    """Create an engine for ``url`` (an SQLite file's folder is created; SQLite gets WAL and foreign keys)."""
+    parsed = make_url(url)
+    if parsed.get_backend_name() == "sqlite":
+        if parsed.database and parsed.database != ":memory:":
+            Path(parsed.database).expanduser().parent.mkdir(parents=True, exist_ok=True)
+        engine = create_engine(url, connect_args={"check_same_thread": False})
+        event.listen(engine, "connect", _sqlite_pragmas)
+        return engine
+    if parsed.get_backend_name() == "postgresql" and parsed.drivername == "postgresql":
+        url = str(parsed.set(drivername="postgresql+psycopg"))
+    return create_engine(url, pool_pre_ping=True)
+
+
+def get_engine(url: str | None = None) -> Engine:
+    """The (cached) engine for ``url``, migrated and seeded on first use."""
+    url = url or default_url()
+    with _lock:
+        engine = _engines.get(url)
+        if engine is None:
+            engine = _engines[url] = make_engine(url)
+        if url not in _ready:
+            from .migrate import upgrade
+            from .seed import seed_catalog
+
+            upgrade(engine)
+            seed_catalog(engine)
+            _ready.add(url)
+    return engine
+
+
+def dispose_all() -> None:
+    """Dispose every cached engine (tests use it between databases)."""
+    with _lock:
+        for engine in _engines.values():
+            engine.dispose()
+        _engines.clear()
+        _ready.clear()

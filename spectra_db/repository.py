@@ -1,0 +1,199 @@
+"""All SQL of the spectra database: queries and writes of records and spectra.
+
+Every write is one transaction: an import that fails leaves the database as it was. A record id that exists is
+refused unless a new version is asked for; old versions are never changed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import numpy as np
+from sqlalchemy import Engine, func, select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session, selectinload
+
+from .engine import get_engine
+from .models import Meta, Record, Spectrum
+from .schemas import RecordCreate, RecordPublic, SpectrumCreate, SpectrumInfo, SpectrumPublic
+
+
+class SpectraError(Exception):
+    """Base class of the database's errors (their message is meant for users)."""
+
+
+class RecordNotFound(SpectraError, LookupError):
+    """No record with that id (or version)."""
+
+
+class RecordExists(SpectraError):
+    """A record with that id exists and no new version was asked for."""
+
+
+class SpectrumNotFound(SpectraError, LookupError):
+    """The record has no spectrum of that role (or variant)."""
+
+
+def _blob(values: Iterable[float]) -> bytes:
+    return np.asarray(list(values), dtype="<f8").tobytes()
+
+
+def _array(blob: bytes) -> np.ndarray:
+    return np.frombuffer(blob, dtype="<f8")
+
+
+def missing_for_simulation(rec: Record) -> list[str]:
+    """The values a fluorophore record lacks for a simulation: extinction scale, quantum yield, spectra."""
+    if rec.kind not in ("protein", "dye"):
+        return []
+    missing = []
+    roles = {s.role: s for s in rec.spectra if s.is_default}
+    exc = roles.get("excitation")
+    if exc is None:
+        missing.append("excitation spectrum")
+    elif exc.units == "relative" and rec.extinction_peak_per_M_per_cm is None:
+        missing.append("extinction_peak_per_M_per_cm")
+    if rec.quantum_yield is None:
+        missing.append("quantum_yield")
+    if "emission" not in roles:
+        missing.append("emission spectrum")
+    return missing
+
+
+def _info(s: Spectrum) -> dict:
+    w = _array(s.wavelength_nm)
+    return {"role": s.role, "variant": s.variant, "is_default": s.is_default, "units": s.units,
+            "n_points": s.n_points, "range_nm": (float(w[0]), float(w[-1])), "quantity": s.quantity,
+            "origin": s.origin, "repository": s.repository, "path": s.path, "commit": s.commit,
+            "license": s.license, "transformation": s.transformation, "source_file": s.source_file}
+
+
+def _public(rec: Record) -> RecordPublic:
+    return RecordPublic(
+        id=rec.record_id, version=rec.version, name=rec.name, kind=rec.kind, solvent=rec.solvent,
+        extinction_peak_per_M_per_cm=rec.extinction_peak_per_M_per_cm, extinction_peak_nm=rec.extinction_peak_nm,
+        quantum_yield=rec.quantum_yield, excitation_max_nm=rec.excitation_max_nm,
+        emission_max_nm=rec.emission_max_nm, origin=rec.origin, license=rec.license, reference=rec.reference,
+        notes=rec.notes, shipped=rec.shipped, created_at=rec.created_at.isoformat(),
+        spectra=[SpectrumInfo(**_info(s)) for s in rec.spectra], missing=missing_for_simulation(rec),
+    )
+
+
+class SpectraRepository:
+    """Queries and writes of the spectra database behind ``engine`` (default: :func:`get_engine`)."""
+
+    def __init__(self, engine: Engine | None = None):
+        self.engine = engine or get_engine()
+
+    # ------------------------------------------------------------------ queries
+    def _latest(self, session: Session, record_id: str, version: int | None) -> Record:
+        q = select(Record).options(selectinload(Record.spectra)).where(Record.record_id == record_id)
+        if version is not None:
+            rec = session.scalars(q.where(Record.version == version)).first()
+            if rec is None:
+                versions = session.scalars(select(Record.version).where(Record.record_id == record_id)).all()
+                if not versions:
+                    raise RecordNotFound(self._unknown(session, record_id))
+                raise RecordNotFound(f"'{record_id}' has no version {version}; versions: {sorted(versions)}")
+            return rec
+        rec = session.scalars(q.order_by(Record.version.desc())).first()
+        if rec is None:
+            raise RecordNotFound(self._unknown(session, record_id))
+        return rec
+
+    def _unknown(self, session: Session, record_id: str) -> str:
+        ids = sorted(set(session.scalars(select(Record.record_id)).all()))
+        return f"unknown id '{record_id}'; known: {', '.join(ids)}"
+
+    def list_records(self, kind: str | None = None) -> list[RecordPublic]:
+        """The newest version of every record (optionally of one kind), sorted by id."""
+        with Session(self.engine) as session:
+            newest = (select(Record.record_id, func.max(Record.version).label("v"))
+                      .group_by(Record.record_id).subquery())
+            q = (select(Record).options(selectinload(Record.spectra))
+                 .join(newest, (Record.record_id == newest.c.record_id) & (Record.version == newest.c.v))
+                 .order_by(Record.record_id))
+            if kind is not None:
+                q = q.where(Record.kind == kind)
+            return [_public(r) for r in session.scalars(q).all()]
+
+    def get(self, record_id: str, version: int | None = None) -> RecordPublic:
+        """One record (newest version unless ``version`` is given)."""
+        with Session(self.engine) as session:
+            return _public(self._latest(session, record_id, version))
+
+    def versions(self, record_id: str) -> list[int]:
+        """The stored versions of a record."""
+        with Session(self.engine) as session:
+            return sorted(session.scalars(select(Record.version).where(Record.record_id == record_id)).all())
+
+    def spectrum(self, record_id: str, role: str, variant: str | None = None,
+                 version: int | None = None) -> SpectrumPublic:
+        """A spectrum of a record: the default of ``role`` unless ``variant`` is named."""
+        with Session(self.engine) as session:
+            rec = self._latest(session, record_id, version)
+            of_role = [s for s in rec.spectra if s.role == role]
+            if not of_role:
+                have = sorted({s.role for s in rec.spectra})
+                raise SpectrumNotFound(f"'{record_id}' has no {role} spectrum; it has: {', '.join(have) or 'none'}")
+            if variant is None:
+                chosen = next(s for s in of_role if s.is_default)
+            else:
+                chosen = next((s for s in of_role if s.variant == variant), None)
+                if chosen is None:
+                    raise SpectrumNotFound(f"'{record_id}' has no {role} variant '{variant}'; variants: "
+                                           f"{', '.join(s.variant for s in of_role)}")
+            return SpectrumPublic(**_info(chosen), wavelength_nm=_array(chosen.wavelength_nm).tolist(),
+                                  values=_array(chosen.values).tolist())
+
+    def get_meta(self, key: str) -> str | None:
+        """A value of the meta table."""
+        with Session(self.engine) as session:
+            row = session.get(Meta, key)
+            return row.value if row else None
+
+    # ------------------------------------------------------------------ writes
+    def add(self, create: RecordCreate, *, new_version: bool = False, shipped: bool = False) -> RecordPublic:
+        """Store a record and its spectra in one transaction.
+
+        Raises
+        ------
+        RecordExists
+            When ``create.id`` exists and ``new_version`` is False.
+        """
+        with Session(self.engine) as session, session.begin():
+            current = session.scalar(select(func.max(Record.version)).where(Record.record_id == create.id))
+            if current is not None and not new_version:
+                raise RecordExists(f"'{create.id}' exists (version {current}); ask for a new version to add one "
+                                   "(it never overwrites)")
+            rec = Record(
+                record_id=create.id, version=(current or 0) + 1, name=create.name, kind=create.kind,
+                solvent=create.solvent, extinction_peak_per_M_per_cm=create.extinction_peak_per_M_per_cm,
+                extinction_peak_nm=create.extinction_peak_nm, quantum_yield=create.quantum_yield,
+                excitation_max_nm=create.excitation_max_nm, emission_max_nm=create.emission_max_nm,
+                origin=create.origin, license=create.license, reference=create.reference, notes=create.notes,
+                shipped=shipped,
+            )
+            rec.spectra = [_spectrum_row(s) for s in create.spectra]
+            session.add(rec)
+            try:
+                session.flush()
+            except IntegrityError as exc:  # a concurrent writer took the same version
+                raise RecordExists(f"'{create.id}' was written concurrently; retry") from exc
+            return _public(rec)
+
+    def set_meta(self, key: str, value: str, session: Session | None = None) -> None:
+        """Set a value of the meta table."""
+        with Session(self.engine) as s, s.begin():
+            row = s.get(Meta, key)
+            if row is None:
+                s.add(Meta(key=key, value=value))
+            else:
+                row.value = value
+
+
+def _spectrum_row(s: SpectrumCreate) -> Spectrum:
+    return Spectrum(role=s.role, variant=s.variant, is_default=s.is_default, units=s.units,
+                    n_points=len(s.wavelength_nm), wavelength_nm=_blob(s.wavelength_nm), values=_blob(s.values),
+                    quantity=s.quantity, origin=s.origin, repository=s.repository, path=s.path, commit=s.commit,
+                    license=s.license, transformation=s.transformation, source_file=s.source_file)
