@@ -98,6 +98,15 @@ def main() -> None:
     """fluorosim command line."""
 
 
+def _register_subcommands() -> None:
+    from spectra_db.cli import app as dyes_app
+
+    app.add_typer(dyes_app, name="dyes")
+
+
+_register_subcommands()
+
+
 @app.command()
 def simulate(
     scene: Annotated[Path, typer.Argument(help="Scene JSON file.")],

@@ -80,7 +80,7 @@ def _check(path: str, w: list[float], v: list[float], rows: list[int], clip_nega
     if neg and not clip_negative:
         i = neg[0]
         raise SpectrumFileError(f"{path}: row {rows[i]}: value {v[i]:g} is negative ({len(neg)} negative values); "
-                                "values must be >= 0 (ask to clip negative values to 0 if they are noise)")
+                                "values must be >= 0 (--clip-negative, or clip_negative=True, sets them to 0 if they are noise)")
     if neg:
         for i in neg:
             v[i] = 0.0
@@ -222,3 +222,69 @@ def relative_to_extinction(w: list[float], values: list[float], peak_per_M_per_c
     if not ref > 0:
         raise SpectraError(f"the relative excitation spectrum is 0 at the stated extinction peak {peak_nm:g} nm")
     return v * (peak_per_M_per_cm / ref)
+
+
+def build_fluorophore(*, record_id: str, name: str, excitation, excitation_kind: str, emission,
+                      quantum_yield: float | None, extinction_peak: float | None = None,
+                      extinction_peak_nm: float | None = None, kind: str = "dye", solvent: str | None = None,
+                      origin: str = "user import", license: str = "unstated", excitation_column: str | None = None,
+                      emission_column: str | None = None, clip_negative: bool = False):
+    """Read a fluorophore's excitation and emission files into a :class:`~spectra_db.schemas.RecordCreate`.
+
+    ``excitation_kind`` states the units of the excitation file: ``"molar_extinction"`` (M^-1 cm^-1; the peak
+    extinction and its wavelength default to the file's maximum) or ``"relative"`` (scaled to
+    ``extinction_peak`` at ``extinction_peak_nm`` when used in a scene; without ``extinction_peak`` the record is
+    stored and listed as lacking it). Units the files state themselves must agree with this.
+    """
+    from .schemas import RecordCreate, SpectrumCreate
+
+    if excitation_kind not in ("molar_extinction", "relative"):
+        raise SpectrumFileError(f"excitation kind must be 'molar_extinction' or 'relative' (got {excitation_kind!r})")
+    ex = read_spectrum(excitation, column=excitation_column or ("ex" if excitation_column is None else None),
+                       clip_negative=clip_negative) if _is_multi(excitation) else read_spectrum(
+        excitation, clip_negative=clip_negative)
+    em = read_spectrum(emission, column=emission_column or "em", clip_negative=clip_negative) if _is_multi(
+        emission) else read_spectrum(emission, clip_negative=clip_negative)
+    want = "M^-1 cm^-1" if excitation_kind == "molar_extinction" else "relative"
+    if ex.units is not None and ex.units != want:
+        raise SpectrumFileError(f"{ex.source_file}: the file states units '{ex.units}' but the excitation kind is "
+                                f"'{excitation_kind}' ({want})")
+    if em.units is not None and em.units != "relative":
+        raise SpectrumFileError(f"{em.source_file}: an emission spectrum is relative, but the file states "
+                                f"'{em.units}'")
+    if excitation_kind == "molar_extinction":
+        i = int(np.argmax(ex.values))
+        if extinction_peak_nm is None:
+            extinction_peak_nm = ex.wavelength_nm[i]
+        if extinction_peak is None:
+            extinction_peak = float(np.interp(extinction_peak_nm, ex.wavelength_nm, ex.values))
+    elif extinction_peak_nm is None and extinction_peak is not None:
+        extinction_peak_nm = ex.wavelength_nm[int(np.argmax(ex.values))]
+    spectra = [
+        SpectrumCreate(role="excitation", units=want, wavelength_nm=ex.wavelength_nm, values=ex.values,
+                       quantity=ex.quantity, origin=origin, license=license, transformation=ex.transformation,
+                       source_file=Path(ex.source_file).name),
+        SpectrumCreate(role="emission", units="relative", wavelength_nm=em.wavelength_nm, values=em.values,
+                       quantity=em.quantity, origin=origin, license=license, transformation=em.transformation,
+                       source_file=Path(em.source_file).name),
+    ]
+    return RecordCreate(
+        id=record_id, name=name, kind=kind, solvent=solvent, extinction_peak_per_M_per_cm=extinction_peak,
+        extinction_peak_nm=extinction_peak_nm, quantum_yield=quantum_yield,
+        excitation_max_nm=ex.wavelength_nm[int(np.argmax(ex.values))],
+        emission_max_nm=em.wavelength_nm[int(np.argmax(em.values))], origin=origin, license=license,
+        spectra=spectra)
+
+
+def _is_multi(path) -> bool:
+    """Whether a CSV has more than two columns (FPbase's export)."""
+    if str(path).lower().endswith(".json"):
+        return False
+    try:
+        for line in Path(path).read_text(encoding="utf-8-sig").splitlines():
+            s = line.strip()
+            if s and not s.startswith("#"):
+                return len(re.split(r"[,;\t]", s)) > 2
+    except (OSError, UnicodeDecodeError):
+        return False
+    return False

@@ -1,0 +1,170 @@
+"""``fluorosim dyes``: list, show and import fluorophore records of the spectra database."""
+
+from __future__ import annotations
+
+import json
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from pydantic import ValidationError
+from rich.console import Console
+from rich.table import Table
+
+app = typer.Typer(no_args_is_help=True, help="Measured dye, protein and solvent spectra (the spectra database).")
+out = Console()
+if not out.is_terminal:  # piped or captured: do not squeeze tables into 80 columns
+    out = Console(width=200)
+err = Console(stderr=True)
+EXIT_BAD_INPUT = 2
+
+
+class ExcitationKind(str, Enum):
+    """How the excitation file's values are to be read."""
+
+    molar_extinction = "molar_extinction"
+    relative = "relative"
+
+
+def _fail(message: str, details: list[str] = ()) -> None:
+    err.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    for line in details:
+        err.print(f"  {line}", highlight=False, markup=False, soft_wrap=True)
+    raise typer.Exit(EXIT_BAD_INPUT)
+
+
+def _repo():
+    from .repository import SpectraRepository
+
+    return SpectraRepository()
+
+
+def _summary(rec) -> dict:
+    return {
+        "id": rec.id, "version": rec.version, "name": rec.name, "kind": rec.kind, "solvent": rec.solvent,
+        "extinction_peak_per_M_per_cm": rec.extinction_peak_per_M_per_cm,
+        "extinction_peak_nm": rec.extinction_peak_nm, "quantum_yield": rec.quantum_yield,
+        "excitation_max_nm": rec.excitation_max_nm, "emission_max_nm": rec.emission_max_nm,
+        "origin": rec.origin, "license": rec.license, "missing": rec.missing,
+    }
+
+
+def _fmt(x, spec: str = "g") -> str:
+    return "—" if x is None else format(x, spec)
+
+
+@app.command("list")
+def list_(
+    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON list of records.")] = False,
+    kind: Annotated[str | None, typer.Option(help="Only records of this kind (protein, dye, solvent, material).")]
+    = None,
+) -> None:
+    """List the records (newest versions)."""
+    records = _repo().list_records(kind=kind)
+    if as_json:
+        sys.stdout.write(json.dumps([_summary(r) for r in records], indent=1) + "\n")
+        return
+    table = Table(title="fluorosim spectra database")
+    for col in ("id", "v", "name", "kind", "ε peak (M⁻¹cm⁻¹)", "at nm", "QY", "ex max", "em max", "licence",
+                "missing"):
+        table.add_column(col, overflow="fold")
+    for r in records:
+        table.add_row(r.id, str(r.version), r.name, r.kind, _fmt(r.extinction_peak_per_M_per_cm),
+                      _fmt(r.extinction_peak_nm), _fmt(r.quantum_yield), _fmt(r.excitation_max_nm),
+                      _fmt(r.emission_max_nm), r.license[:40], ", ".join(r.missing))
+    out.print(table)
+
+
+@app.command()
+def show(
+    record_id: Annotated[str, typer.Argument(metavar="ID", help="Record id, e.g. egfp.")],
+    version: Annotated[int | None, typer.Option(help="A stored version (default: the newest).")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the record and its spectra as JSON.")] = False,
+    plot: Annotated[Path | None, typer.Option(help="Plot the spectra to this PNG file.")] = None,
+) -> None:
+    """Show one record: its values, provenance and spectra."""
+    from .repository import SpectraError
+
+    repo = _repo()
+    try:
+        rec = repo.get(record_id, version)
+        spectra = [repo.spectrum(record_id, s.role, s.variant, rec.version) for s in rec.spectra]
+    except SpectraError as exc:
+        _fail(str(exc))
+    if as_json:
+        data = rec.model_dump()
+        data["spectra"] = [s.model_dump() for s in spectra]
+        sys.stdout.write(json.dumps(data, indent=1) + "\n")
+    else:
+        out.print(f"[bold]{rec.name}[/] ({rec.id}, version {rec.version}, {rec.kind})", highlight=False)
+        for key, value in _summary(rec).items():
+            if key not in ("id", "name", "kind", "version"):
+                out.print(f"  {key}: {value if value not in (None, []) else '—'}", highlight=False)
+        if rec.reference:
+            out.print(f"  reference: {rec.reference}", highlight=False)
+        table = Table(title="spectra")
+        for col in ("role", "variant", "default", "units", "points", "range nm", "origin", "repository", "commit",
+                    "licence"):
+            table.add_column(col, overflow="fold")
+        for s in spectra:
+            table.add_row(s.role, s.variant, "yes" if s.is_default else "", s.units, str(s.n_points),
+                          f"{s.range_nm[0]:g}-{s.range_nm[1]:g}", s.origin[:50], s.repository, s.commit[:10],
+                          s.license[:30])
+        out.print(table)
+    if plot is not None:
+        from .plot import plot_record
+
+        try:
+            plot_record(rec, spectra, plot)
+        except OSError as exc:
+            _fail(f"cannot write {str(plot)!r}: {exc.strerror or exc}")
+        err.print(f"wrote {plot}", highlight=False)
+
+
+@app.command("import")
+def import_(
+    record_id: Annotated[str, typer.Option("--id", help="New record id (lower case, digits, _ . -).")],
+    name: Annotated[str, typer.Option(help="Display name.")],
+    excitation: Annotated[Path, typer.Option(help="Excitation / absorption spectrum (CSV or JSON).")],
+    excitation_kind: Annotated[ExcitationKind, typer.Option(help="Values of the excitation file.")],
+    emission: Annotated[Path, typer.Option(help="Emission spectrum, relative (CSV or JSON).")],
+    quantum_yield: Annotated[float, typer.Option(help="Fluorescence quantum yield, 0 to 1.")],
+    extinction_peak: Annotated[float | None, typer.Option(help="Peak molar extinction (M^-1 cm^-1); scales a "
+                                                          "relative excitation spectrum.")] = None,
+    extinction_peak_nm: Annotated[float | None, typer.Option(help="Wavelength of the extinction peak (nm).")]
+    = None,
+    kind: Annotated[str, typer.Option(help="dye or protein.")] = "dye",
+    solvent: Annotated[str | None, typer.Option(help="Solvent of the measurement.")] = None,
+    origin: Annotated[str, typer.Option(help="Where the data come from (paper, database, lab).")] = "user import",
+    license_: Annotated[str, typer.Option("--license", help="Licence of the data.")] = "unstated",
+    excitation_column: Annotated[str | None, typer.Option(help="Column of a multi-column (FPbase) CSV, e.g. "
+                                                           "'ex' or 'abs'.")] = None,
+    emission_column: Annotated[str | None, typer.Option(help="Column of a multi-column (FPbase) CSV, e.g. "
+                                                         "'em'.")] = None,
+    clip_negative: Annotated[bool, typer.Option(help="Set negative values (edge noise) to 0 instead of refusing "
+                                                "the file.")] = False,
+    new_version: Annotated[bool, typer.Option(help="Add a new version if the id exists (never overwrites).")]
+    = False,
+) -> None:
+    """Import a fluorophore from its measured excitation and emission spectra (one transaction)."""
+    from .importers import build_fluorophore
+    from .repository import SpectraError
+
+    try:
+        create = build_fluorophore(
+            record_id=record_id, name=name, kind=kind, solvent=solvent, excitation=excitation,
+            excitation_kind=excitation_kind.value, emission=emission, quantum_yield=quantum_yield,
+            extinction_peak=extinction_peak, extinction_peak_nm=extinction_peak_nm, origin=origin,
+            license=license_, excitation_column=excitation_column, emission_column=emission_column,
+            clip_negative=clip_negative)
+        rec = _repo().add(create, new_version=new_version)
+    except ValidationError as exc:
+        from simulator.cli import format_validation_error
+
+        _fail("invalid record:", format_validation_error(exc))
+    except (SpectraError, ValueError) as exc:
+        _fail(str(exc))
+    err.print(f"imported {rec.id} version {rec.version} ({len(rec.spectra)} spectra)"
+              + (f"; missing for simulation: {', '.join(rec.missing)}" if rec.missing else ""), highlight=False)
