@@ -240,11 +240,8 @@ def build_fluorophore(*, record_id: str, name: str, excitation, excitation_kind:
 
     if excitation_kind not in ("molar_extinction", "relative"):
         raise SpectrumFileError(f"excitation kind must be 'molar_extinction' or 'relative' (got {excitation_kind!r})")
-    ex = read_spectrum(excitation, column=excitation_column or ("ex" if excitation_column is None else None),
-                       clip_negative=clip_negative) if _is_multi(excitation) else read_spectrum(
-        excitation, clip_negative=clip_negative)
-    em = read_spectrum(emission, column=emission_column or "em", clip_negative=clip_negative) if _is_multi(
-        emission) else read_spectrum(emission, clip_negative=clip_negative)
+    ex = _read_role(excitation, excitation_column, ("ex", "abs", "excitation", "absorption", "1p"), clip_negative)
+    em = _read_role(emission, emission_column, ("em", "emission"), clip_negative)
     want = "M^-1 cm^-1" if excitation_kind == "molar_extinction" else "relative"
     if ex.units is not None and ex.units != want:
         raise SpectrumFileError(f"{ex.source_file}: the file states units '{ex.units}' but the excitation kind is "
@@ -274,6 +271,22 @@ def build_fluorophore(*, record_id: str, name: str, excitation, excitation_kind:
         excitation_max_nm=ex.wavelength_nm[int(np.argmax(ex.values))],
         emission_max_nm=em.wavelength_nm[int(np.argmax(em.values))], origin=origin, license=license,
         spectra=spectra)
+
+
+def _read_role(path, column: str | None, candidates: tuple[str, ...], clip_negative: bool) -> ParsedSpectrum:
+    """Read one spectrum; in a multi-column (FPbase) CSV take ``column`` or the first matching candidate."""
+    if column is not None or not _is_multi(path):
+        return read_spectrum(path, column=column, clip_negative=clip_negative)
+    errors = []
+    for c in candidates:
+        try:
+            return read_spectrum(path, column=c, clip_negative=clip_negative)
+        except SpectrumFileError as exc:
+            if "no single column matches" not in str(exc):
+                raise
+            errors.append(c)
+    raise SpectrumFileError(f"{path}: no column named like {', '.join(repr(c) for c in candidates)}; "
+                            "say which column to read")
 
 
 def _is_multi(path) -> bool:
