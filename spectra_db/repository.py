@@ -7,6 +7,7 @@ refused unless a new version is asked for; old versions are never changed.
 from __future__ import annotations
 
 from collections.abc import Iterable
+from datetime import datetime, timezone
 
 import numpy as np
 from sqlalchemy import Engine, func, select
@@ -60,6 +61,11 @@ def missing_for_simulation(rec: Record) -> list[str]:
     return missing
 
 
+def _utc(t: datetime) -> datetime:
+    """Timestamps are stored in UTC; SQLite returns them without a zone, PostgreSQL with one."""
+    return t.replace(tzinfo=timezone.utc) if t.tzinfo is None else t.astimezone(timezone.utc)
+
+
 def _info(s: Spectrum) -> dict:
     w = _array(s.wavelength_nm)
     return {"role": s.role, "variant": s.variant, "is_default": s.is_default, "units": s.units,
@@ -74,7 +80,7 @@ def _public(rec: Record) -> RecordPublic:
         extinction_peak_per_M_per_cm=rec.extinction_peak_per_M_per_cm, extinction_peak_nm=rec.extinction_peak_nm,
         quantum_yield=rec.quantum_yield, excitation_max_nm=rec.excitation_max_nm,
         emission_max_nm=rec.emission_max_nm, origin=rec.origin, license=rec.license, reference=rec.reference,
-        notes=rec.notes, shipped=rec.shipped, created_at=rec.created_at.isoformat(),
+        notes=rec.notes, shipped=rec.shipped, created_at=_utc(rec.created_at).isoformat(),
         spectra=[SpectrumInfo(**_info(s)) for s in rec.spectra], missing=missing_for_simulation(rec),
     )
 

@@ -32,7 +32,7 @@ class SpectrumCreate(BaseModel):
     origin: str = ""
     repository: str = ""
     path: str = ""
-    commit: str = ""
+    commit: Annotated[str, Field(max_length=64)] = ""
     license: str = ""
     transformation: str = "none"
     source_file: str = ""
@@ -67,7 +67,7 @@ class RecordCreate(BaseModel):
     id: Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[a-z0-9][a-z0-9_.\-]*$")]
     name: Annotated[str, Field(min_length=1, max_length=200)]
     kind: Literal["protein", "dye", "solvent", "material"] = "dye"
-    solvent: str | None = None
+    solvent: Annotated[str, Field(max_length=200)] | None = None
     extinction_peak_per_M_per_cm: Annotated[float, Field(gt=0.0, le=1e7)] | None = None
     extinction_peak_nm: Annotated[float, Field(ge=100.0, le=100_000.0)] | None = None
     quantum_yield: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
