@@ -12,6 +12,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from .checks import run_checks
 from .estimators.forward import Progress, run_forward
 from .lower import lower_scene
 from .result import (
@@ -125,7 +126,8 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
         ledger_stderr=ledger_se,
         energy_ledger=energy,
         energy_ledger_stderr=energy_se,
-        detectors=detector_spectra(tally, [d.name for d in scene.detectors], centres, scene.spectral_grid.step_nm),
+        detectors=detector_spectra(tally, [d.name for d in scene.detectors], centres, scene.spectral_grid.step_nm,
+                                   [f.name for f in scene.medium.fluorophores]),
         fluorophores=fluorophore_tallies(tally, [f.name for f in scene.medium.fluorophores]),
         work=work_per_photon(tally),
         warnings=_warnings(scene, tally),
@@ -144,6 +146,7 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
         ),
         elapsed_s=time.perf_counter() - t0,
     )
+    result.checks = run_checks(scene, result, ki)
     return result
 
 

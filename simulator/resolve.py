@@ -3,7 +3,8 @@
 :func:`resolve_references` runs before the scene model validates (``Scene``'s "before" validator). It looks the
 records up (newest version unless ``dye_version`` / ``solvent_version`` is given), resamples their spectra onto
 the scene's spectral grid by linear interpolation (zero outside the measured range), and writes them inline, so
-the validated scene, its hash and its JSON hold exactly what is simulated. ``records_used`` lists every record,
+the validated scene, its hash and its JSON hold exactly what is simulated (the grid points plus the measured points
+inside the grid, so a coarse grid keeps the measured shape). ``records_used`` lists every record,
 version, role and variant taken, with its measured range; the simulation result carries it in its provenance and
 warns when a wavelength the simulation uses falls outside a measured range.
 """
@@ -44,6 +45,28 @@ def _grid_points(data: dict) -> np.ndarray | None:
     return np.unique(np.asarray(points, dtype=float))
 
 
+def _on_grid(wavelength_nm, values, points: np.ndarray, resample) -> tuple[np.ndarray, np.ndarray]:
+    """A measured spectrum restricted to the grid's range, zero outside its measured range.
+
+    The points are the grid's (bin centres, outer edges, a line source), the measured points that fall inside the
+    grid, and a zero just beyond each end of the measured range when the grid extends past it; the linear
+    interpolant through them equals the measured one inside the measured range (so a coarse grid keeps the
+    measured shape for the emission distribution) and zero outside, and its values at the grid points are the
+    linear interpolation of the measurement.
+    """
+    w = np.asarray(wavelength_nm, dtype=float)
+    lo, hi = points[0], points[-1]
+    eps = 1e-6  # nm: the step to zero at the end of the measured range
+    extra = [w[(w >= lo) & (w <= hi)]]
+    if w[0] - eps > lo:
+        extra.append([w[0] - eps])
+    if w[-1] + eps < hi:
+        extra.append([w[-1] + eps])
+    merged = np.unique(np.concatenate([points, *[np.asarray(x, dtype=float) for x in extra]]))
+    vals, _ = resample(w, values, merged)
+    return merged, vals
+
+
 def _reference_wavelength(data: dict, points: np.ndarray) -> float:
     src = data.get("source")
     if isinstance(src, dict) and isinstance(src.get("wavelength_nm"), (int, float)):
@@ -70,7 +93,6 @@ def resolve_references(data: dict, repository=None) -> dict:
     repo = repository or SpectraRepository()
     used = list(data.get("records_used") or [])
     medium = data["medium"]
-    grid = points.tolist()
 
     def spectrum(record_id, role, variant, version, field):
         try:
@@ -97,25 +119,28 @@ def resolve_references(data: dict, repository=None) -> dict:
         exc_s = spectrum(rec.id, "excitation", None, rec.version, f"{field}.extinction")
         override = f.get("extinction_peak_per_M_per_cm")
         peak_nm = rec.extinction_peak_nm
-        if exc_s.units == "relative":
-            peak = override if override is not None else rec.extinction_peak_per_M_per_cm
-            if peak is None:
-                raise ValueError(f"{field}: the database has only a relative excitation spectrum and no peak "
-                                 f"extinction for '{dye}'; give 'extinction_peak_per_M_per_cm'")
-            eps = relative_to_extinction(exc_s.wavelength_nm, exc_s.values, float(peak), peak_nm)
-        elif override is not None:
-            eps = relative_to_extinction(exc_s.wavelength_nm, exc_s.values, float(override), peak_nm)
-        else:
-            eps = np.asarray(exc_s.values)
+        try:
+            if exc_s.units == "relative":
+                peak = override if override is not None else rec.extinction_peak_per_M_per_cm
+                if peak is None:
+                    raise ValueError(f"{field}: the database has only a relative excitation spectrum and no peak "
+                                     f"extinction for '{dye}'; give 'extinction_peak_per_M_per_cm'")
+                eps = relative_to_extinction(exc_s.wavelength_nm, exc_s.values, float(peak), peak_nm)
+            elif override is not None:
+                eps = relative_to_extinction(exc_s.wavelength_nm, exc_s.values, float(override), peak_nm)
+            else:
+                eps = np.asarray(exc_s.values)
+        except SpectraError as exc:
+            raise ValueError(f"{field}: '{dye}': {exc}") from None
         em_s = spectrum(rec.id, "emission", None, rec.version, f"{field}.emission")
-        eps_grid, _ = resample(exc_s.wavelength_nm, eps, points)
-        em_grid, _ = resample(em_s.wavelength_nm, em_s.values, points)
+        ex_points, eps_grid = _on_grid(exc_s.wavelength_nm, eps, points, resample)
+        em_points, em_grid = _on_grid(em_s.wavelength_nm, em_s.values, points, resample)
         f.setdefault("name", rec.id)
         if f.get("quantum_yield") is None:
             f["quantum_yield"] = rec.quantum_yield
         f["dye_version"] = rec.version
-        f["extinction"] = {"wavelength_nm": grid, "per_M_per_cm": eps_grid.tolist()}
-        f["emission"] = {"wavelength_nm": grid, "relative": em_grid.tolist()}
+        f["extinction"] = {"wavelength_nm": ex_points.tolist(), "per_M_per_cm": eps_grid.tolist()}
+        f["emission"] = {"wavelength_nm": em_points.tolist(), "relative": em_grid.tolist()}
 
     solvent = medium.get("solvent")
     if solvent is not None and medium.get("solvent_absorption_per_cm") is None:
@@ -129,8 +154,8 @@ def resolve_references(data: dict, repository=None) -> dict:
         ab = spectrum(rec.id, "absorption", medium.get("solvent_absorption_variant"), rec.version,
                       "medium.solvent_absorption_per_cm")
         medium["solvent_absorption_variant"] = ab.variant
-        mu, _ = resample(ab.wavelength_nm, ab.values, points)
-        medium["solvent_absorption_per_cm"] = {"wavelength_nm": grid, "values": mu.tolist()}
+        ab_points, mu = _on_grid(ab.wavelength_nm, ab.values, points, resample)
+        medium["solvent_absorption_per_cm"] = {"wavelength_nm": ab_points.tolist(), "values": mu.tolist()}
         geometry = data.get("geometry")
         if isinstance(geometry, dict) and geometry.get("n_medium") is None:
             n_s = spectrum(rec.id, "refractive_index", None, rec.version, "geometry.n_medium")

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
+from .checks import Checks
 from .kernels import transport as tk
 
 LEDGER_KEYS = ("R_specular", "R_diffuse", "T_unscattered", "T_diffuse", "escaped_other", "absorbed", "truncated")
@@ -37,6 +38,8 @@ class DetectorSpectrum(BaseModel):
     total_stderr: float
     fluorescence_total: float
     fluorescence_total_stderr: float
+    fluorescence_by_fluorophore: dict[str, list[float]] = {}
+    """Detected fluorescence per nm by the fluorophore that emitted it last (photons/nm per launched photon)."""
 
 
 class FluorophoreTally(BaseModel):
@@ -84,6 +87,8 @@ class SimulationResult(BaseModel):
     warnings: list[str]
     provenance: Provenance
     elapsed_s: float
+    checks: Checks | None = None
+    """Energy-conservation and spectral-agreement checks (:mod:`simulator.checks`)."""
 
 
 @dataclass
@@ -115,7 +120,7 @@ class Tally:
         self.energy_xy = np.zeros(tk.N_ENERGY)
         self.launched = np.zeros(2)
         self.det_count = np.zeros((nd, nb), dtype=np.int64)
-        self.det_fluor = np.zeros((nd, nb), dtype=np.int64)
+        self.det_fluor = np.zeros((nd, max(nf, 1), nb), dtype=np.int64)
         self.fl_abs = np.zeros(nf, dtype=np.int64)
         self.fl_emit = np.zeros(nf, dtype=np.int64)
         self.fl_sq = np.zeros((2, nf), dtype=np.int64)
@@ -178,13 +183,14 @@ def ledgers(t: Tally) -> tuple[dict, dict, dict, dict]:
     return ledger, ledger_se, energy, energy_se
 
 
-def detector_spectra(t: Tally, names: list[str], centres_nm: np.ndarray, step_nm: float) -> dict:
+def detector_spectra(t: Tally, names: list[str], centres_nm: np.ndarray, step_nm: float,
+                     fluorophores: list[str] = ()) -> dict:
     """Per-detector spectra in photons per nm per launched photon."""
     n = t.photons
     out = {}
     for k, name in enumerate(names):
         c = t.det_count[k]
-        f = t.det_fluor[k]
+        f = t.det_fluor[k].sum(axis=0)
         out[name] = DetectorSpectrum(
             wavelength_nm=[float(x) for x in centres_nm],
             photons_per_nm=(c / n / step_nm).tolist(),
@@ -195,6 +201,8 @@ def detector_spectra(t: Tally, names: list[str], centres_nm: np.ndarray, step_nm
             total_stderr=float(binomial_stderr(c.sum(), n)),
             fluorescence_total=float(f.sum() / n),
             fluorescence_total_stderr=float(binomial_stderr(f.sum(), n)),
+            fluorescence_by_fluorophore={fl: (t.det_fluor[k, i] / n / step_nm).tolist()
+                                         for i, fl in enumerate(fluorophores)} if len(fluorophores) > 1 else {},
         )
     return out
 

@@ -81,13 +81,11 @@ def _check(path: str, w: list[float], v: list[float], rows: list[int], clip_nega
         i = neg[0]
         raise SpectrumFileError(f"{path}: row {rows[i]}: value {v[i]:g} is negative ({len(neg)} negative values); "
                                 "values must be >= 0 (--clip-negative, or clip_negative=True, sets them to 0 if they are noise)")
-    if neg:
-        for i in neg:
-            v[i] = 0.0
-        return f"{len(neg)} negative values set to 0 on import"
+    for i in neg:
+        v[i] = 0.0
     if not any(x > 0 for x in v):
         raise SpectrumFileError(f"{path}: no value is positive")
-    return "none"
+    return f"{len(neg)} negative values set to 0 on import" if neg else "none"
 
 
 def read_csv(path: str | Path, *, column: str | None = None, clip_negative: bool = False,
@@ -130,10 +128,11 @@ def read_csv(path: str | Path, *, column: str | None = None, clip_negative: bool
     hline, names = header
     try:
         [float(n) for n in names]
+    except ValueError:
+        pass  # a header: at least one column name is not a number
+    else:
         raise SpectrumFileError(f"{path}: line {hline}: the first line must be a header naming the columns "
                                 "(e.g. 'wavelength_nm,value'), not data")
-    except ValueError:
-        pass
     if len(names) < 2:
         raise SpectrumFileError(f"{path}: line {hline}: the header must name 2 columns (got {names})")
     col = 1
@@ -220,7 +219,9 @@ def relative_to_extinction(w: list[float], values: list[float], peak_per_M_per_c
     v = np.asarray(values, dtype=float)
     ref = float(np.interp(peak_nm, w, v, left=0.0, right=0.0)) if peak_nm is not None else float(v.max())
     if not ref > 0:
-        raise SpectraError(f"the relative excitation spectrum is 0 at the stated extinction peak {peak_nm:g} nm")
+        where = f"at the stated extinction peak {peak_nm:g} nm" if peak_nm is not None else "everywhere"
+        raise SpectraError(f"the excitation spectrum is 0 {where} (measured {w[0]:g}-{w[-1]:g} nm); it cannot be "
+                           "scaled to the peak extinction")
     return v * (peak_per_M_per_cm / ref)
 
 

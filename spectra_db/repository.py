@@ -184,8 +184,11 @@ class SpectraRepository:
             session.add(rec)
             try:
                 session.flush()
-            except IntegrityError as exc:  # a concurrent writer took the same version
-                raise RecordExists(f"'{create.id}' was written concurrently; retry") from exc
+            except IntegrityError as exc:
+                # validation rules out duplicate spectra, so this is a concurrent writer taking the same version;
+                # say what the database refused either way (the transaction is rolled back)
+                raise SpectraError(f"the database refused '{create.id}' (nothing was stored): "
+                                   f"{exc.orig}") from exc
             return _public(rec)
 
     def set_meta(self, key: str, value: str, session: Session | None = None) -> None:

@@ -159,7 +159,7 @@ def test_longer_run_extends_shorter_run_chunk_by_chunk():
     fates, energy, _, _, launched, det_count, det_fluor, fl_abs, fl_emit, _, work = tail
     assert np.array_equal(long.fates - short.fates, fates.sum(axis=0))
     assert np.array_equal(long.det_count - short.det_count, det_count.sum(axis=0))
-    assert np.array_equal(long.det_fluor - short.det_fluor, det_fluor.sum(axis=0))
+    assert np.array_equal(long.det_fluor - short.det_fluor, det_fluor.sum(axis=0))  # (detector, fluorophore, bin)
     assert np.array_equal(long.fl_abs - short.fl_abs, fl_abs.sum(axis=0))
     assert np.array_equal(long.fl_emit - short.fl_emit, fl_emit.sum(axis=0))
     assert np.array_equal(long.work - short.work, work.sum(axis=0))

@@ -378,11 +378,13 @@ def test_a_user_fluorophore_imported_from_csv_simulates_its_emission_spectrum(tm
 
     # detected fluorescence spectra against the measured emission spectrum (bin integrals of its linear
     # interpolant, as simulator.lower distributes emission). Reabsorption removes at most the fraction
-    # r_max = 1 - 10^-(max eps c sqrt(3) cm) of the photons of any bin (max over the emission's support), so a
-    # normalised bin moves by at most 2 p_b r_max; that is below the 1e-3 the per-bin bound allows for.
-    support = p_bin > 0
-    r_max = 1.0 - 10.0 ** (-float(f.extinction.at(grid.centres_nm[support], outside=0.0).max()) * conc * math.sqrt(3))
-    assert float(np.max(2 * p_bin * r_max)) < 1e-3
+    # r_b = 1 - 10^-(eps_b c sqrt(3) cm) of the photons of bin b (sqrt(3) cm: the longest path in the cube), and
+    # none of some; the normalised bin p_b (1 - x_b) / (1 - sum p x), 0 <= x_b <= r_b, then moves by at most
+    # p_b max(r_b, rbar) / (1 - rbar), rbar = sum p_b r_b. The per-bin bound is 4 sd + max(this bias, 1e-3).
+    r_b = 1.0 - 10.0 ** (-f.extinction.at(grid.centres_nm, outside=0.0) * conc * math.sqrt(3.0))
+    rbar = float(np.sum(p_bin * r_b))
+    shape_bias = p_bin * np.maximum(r_b, rbar) / (1.0 - rbar)
+    assert float(shape_bias.max()) < 1e-3
     step = grid.step_nm
 
     def counts(name):
@@ -395,12 +397,22 @@ def test_a_user_fluorophore_imported_from_csv_simulates_its_emission_spectrum(tm
     side = counts("+y")
     combined = sum(counts(n) for n in ("+y", "-y", "+z", "-z"))
     assert side.sum() > 300
+    # per-bin test on 5 nm bins (sums of five 1 nm grid bins; the simulation keeps the files' 1 nm spacing so
+    # that its emission is exactly the file's): a side face sees ~1/6 of ~3300 fluorescence photons, and 5 nm bins
+    # hold enough counts (tens) for the normal 4 sd bound to mean what it says
+    edges5 = np.arange(437.5, 702.5 + 1e-9, 5.0)
+    group = np.digitize(grid.centres_nm, edges5) - 1
+    p5 = np.bincount(group, weights=p_bin, minlength=len(edges5) - 1)
+    bias5 = np.bincount(group, weights=shape_bias, minlength=len(edges5) - 1)
+    assert float(bias5.max()) < 3e-3  # dilute: at most a few tenths of a percent of the shape
     for k in (side, combined):
         n = int(k.sum())
-        obs = k / n
-        sd = np.sqrt(p_bin * (1 - p_bin) / n)
-        bad = np.flatnonzero(np.abs(obs - p_bin) >= 4 * sd + 1e-3)
-        assert bad.size == 0, [(grid.centres_nm[i], obs[i], p_bin[i], sd[i]) for i in bad]
+        obs = np.bincount(group, weights=k, minlength=len(edges5) - 1) / n
+        sd = np.sqrt(p5 * (1 - p5) / n)
+        bad = np.flatnonzero(np.abs(obs - p5) >= 4 * sd + np.maximum(bias5, 1e-3))
+        assert bad.size == 0, [(edges5[i], obs[i], p5[i], sd[i]) for i in bad]
+        # nothing is detected where the file has no emission
+        assert k[p_bin == 0].sum() == 0
         # chi-square on groups of adjacent bins with >= 10 expected counts each
         expected = n * p_bin
         groups, obs_g, exp_g, acc_o, acc_e = [], [], [], 0, 0.0
@@ -416,6 +428,8 @@ def test_a_user_fluorophore_imported_from_csv_simulates_its_emission_spectrum(tm
         assert len(obs_g) >= 5
         chi2 = float(np.sum((np.asarray(obs_g) - np.asarray(exp_g)) ** 2 / np.asarray(exp_g)))
         p_value = stats.chi2.sf(chi2, len(obs_g) - 1)
+        print(f"{n} photons: chi2 {chi2:.1f} on {len(obs_g) - 1} dof, p = {p_value:.3g}; "
+              f"max |obs - p| / sd on 5 nm bins {float(np.max(np.abs(obs - p5)[sd > 0] / sd[sd > 0])):.2f}")
         assert p_value > 1e-3, (chi2, len(obs_g), p_value)
 
     # peak wavelength: maximum-likelihood shift of the measured spectrum that best fits the detected counts
@@ -425,11 +439,36 @@ def test_a_user_fluorophore_imported_from_csv_simulates_its_emission_spectrum(tm
     for sh in shifts:
         m, _ = integrate_bins(list(em_w + sh), em.values, grid.edges_nm)
         p = m / m.sum()
-        with np.errstate(divide="ignore"):
-            logp = np.where(p > 0, np.log(np.where(p > 0, p, 1.0)), -np.inf)
-        loglik.append(float(np.sum(np.where(combined > 0, combined * logp, 0.0))))
+        seen = combined > 0
+        loglik.append(float(np.sum(combined[seen] * np.log(p[seen]))) if np.all(p[seen] > 0) else -math.inf)
     best = float(shifts[int(np.argmax(loglik))])
+    print(f"fitted shift {best:+.1f} nm; detected peak {513.0 + best:.1f} nm")
     assert abs((513.0 + best) - 513.0) < 2.0, best
-    # and the raw histogram's maximum, smoothed over 5 nm, lies near it too
-    smooth = np.convolve(combined, np.ones(5) / 5, mode="same")
-    assert abs(grid.centres_nm[int(np.argmax(smooth))] - 513.0) <= 4.0
+    # and the maximum of the detected histogram smoothed over 9 nm is within 2 nm of that of the measured
+    # spectrum's bin distribution smoothed the same way (smoothing moves both alike)
+    kernel = np.ones(9) / 9
+    peak_obs = grid.centres_nm[int(np.argmax(np.convolve(combined, kernel, mode="same")))]
+    peak_ref = grid.centres_nm[int(np.argmax(np.convolve(p_bin, kernel, mode="same")))]
+    print(f"smoothed peaks: detected {peak_obs:g} nm, measured {peak_ref:g} nm")
+    assert abs(peak_ref - 513.0) <= 2.0
+    assert abs(peak_obs - peak_ref) <= 2.0
+
+
+def test_a_user_dye_whose_peak_wavelength_is_outside_its_excitation_fails_naming_the_field(private_db):
+    # a relative excitation measured over 400-500 nm with its extinction peak stated at 600 nm cannot be scaled:
+    # the scene must fail validation like any other bad reference (a ValidationError naming the fluorophore)
+    private_db.add(RecordCreate(
+        id="odd_dye", name="Odd dye", kind="dye", extinction_peak_per_M_per_cm=5e4, extinction_peak_nm=600.0,
+        quantum_yield=0.5, spectra=[
+            SpectrumCreate(role="excitation", units="relative", wavelength_nm=[400.0, 450.0, 500.0],
+                           values=[0.2, 1.0, 0.3]),
+            SpectrumCreate(role="emission", units="relative", wavelength_nm=[480.0, 520.0, 600.0],
+                           values=[0.1, 1.0, 0.1])]))
+    scene = {"geometry": {"kind": "slab", "thickness_cm": 0.1, "n_medium": 1.33},
+             "medium": {"fluorophores": [{"dye": "odd_dye", "concentration_M": 1e-6}]},
+             "source": {"kind": "pencil", "wavelength_nm": 450.0},
+             "spectral_grid": {"start_nm": 400.0, "stop_nm": 650.0, "step_nm": 1.0}}
+    with pytest.raises(ValidationError) as info:
+        Scene.model_validate(scene)
+    msg = _message(info)
+    assert "medium.fluorophores.0" in msg and "600" in msg

@@ -208,6 +208,7 @@ def _trace_photons(ki, state, n_photons, fates, energy, energy_sq, energy_xy, la
         entered = False
         scattered = False
         n_fl = 0
+        last_emitter = 0
         n_int = 0
         streak = 0
         stokes = 0.0
@@ -275,6 +276,7 @@ def _trace_photons(ki, state, n_photons, fates, energy, energy_sq, energy_xy, la
                     if n_fl < ki.max_fluorescence_events and next_uniform(state) < ki.quantum_yield[i]:
                         photon_emit[i] += 1
                         n_fl += 1
+                        last_emitter = i
                         e_old = ki.inv_wavelength[w]
                         w = sample_cdf(ki.emission_cdf[i], next_uniform(state))
                         stokes += e_old - ki.inv_wavelength[w]
@@ -356,7 +358,7 @@ def _trace_photons(ki, state, n_photons, fates, energy, energy_sq, energy_xy, la
                 if r2 <= ki.det_r2[k] and abs(d[axis]) >= ki.det_cos_min[k]:
                     det_count[k, b] += 1
                     if fluoresced:
-                        det_fluor[k, b] += 1
+                        det_fluor[k, last_emitter, b] += 1
         fates[fate] += 1
         energy[fate] += x
         energy_sq[fate] += x * x
@@ -395,7 +397,7 @@ def run_chunks(ki, states, n_photons):
     tuple of ndarray
         Per-chunk tallies, each with leading dimension ``n_chunks``: fates (n, N_FATES + 1; the last column counts
         photons that fluoresced), energy, energy_sq, energy_xy (n, N_ENERGY), launched (n, 2), det_count and
-        det_fluor (n, nd, nb), fl_abs, fl_emit (n, nf), fl_sq (n, 2, nf), work (n, N_WORK). Because a chunk's
+        det_fluor (n, nd, max(nf, 1), nb: by the fluorophore that emitted last), fl_abs, fl_emit (n, nf), fl_sq (n, 2, nf), work (n, N_WORK). Because a chunk's
         result depends only on its state and photon count, the tallies are identical at any thread count.
     """
     n = states.shape[0]
@@ -408,7 +410,7 @@ def run_chunks(ki, states, n_photons):
     energy_xy = np.zeros((n, N_ENERGY))
     launched = np.zeros((n, 2))
     det_count = np.zeros((n, nd, nb), dtype=np.int64)
-    det_fluor = np.zeros((n, nd, nb), dtype=np.int64)
+    det_fluor = np.zeros((n, nd, max(nf, 1), nb), dtype=np.int64)
     fl_abs = np.zeros((n, nf), dtype=np.int64)
     fl_emit = np.zeros((n, nf), dtype=np.int64)
     fl_sq = np.zeros((n, 2, nf), dtype=np.int64)

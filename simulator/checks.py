@@ -1,0 +1,224 @@
+"""Validation checks attached to every simulation result (``result.checks``).
+
+Energy conservation
+    Both ledgers close to 1 within rounding; no detector receives more energy than the light emitted; the Stokes
+    loss is non-negative; no fluorophore re-emits more photons than its quantum yield allows. Statistical checks
+    pass within 4 standard errors.
+Spectral agreement
+    Per detector and per dye, the normalised detected fluorescence SPD against the dye's measured emission
+    spectrum (its distribution over the grid's bins): spectral angle (degrees), normalised RMSE, peak and centroid
+    shift (nm), each with a Monte Carlo uncertainty from a parametric (Poisson) bootstrap of the detected counts,
+    and the centroid shift expected from reabsorption (inner filter): the emission times ``exp(-mu_a(lambda) L)``,
+    with ``L`` the distance from the mean excitation depth on the beam axis to the detector's face (Beer-Lambert
+    at the excitation wavelength, scattering ignored: a first-order estimate, so its tolerance is half of it).
+
+Each check states its threshold and whether it passed. The checks read only the scene and the result, so stored
+results can be checked again (the calibration and the service reuse them).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydantic import BaseModel
+
+N_SIGMA = 4.0
+LEDGER_TOLERANCE = 1e-9
+BOOTSTRAP_REPLICATES = 200
+MIN_COUNTS = 30
+"""Below this many detected fluorescence photons, spectral agreement is reported as not assessable."""
+
+
+class Check(BaseModel):
+    """One pass/fail check with its value, uncertainty and threshold."""
+
+    name: str
+    passed: bool
+    value: float
+    stderr: float
+    threshold: str
+
+
+class SpectralAgreement(BaseModel):
+    """Detected fluorescence of one dye at one detector against the dye's measured emission spectrum."""
+
+    detector: str
+    fluorophore: str
+    counts: int
+    spectral_angle_deg: float
+    spectral_angle_deg_stderr: float
+    spectral_angle_noise_floor_deg: float
+    """Angle expected from Monte Carlo noise alone at these counts (mean of the bootstrap of the expected shape)."""
+    nrmse: float
+    nrmse_stderr: float
+    peak_shift_nm: float
+    peak_shift_nm_stderr: float
+    centroid_shift_nm: float
+    centroid_shift_nm_stderr: float
+    expected_centroid_shift_nm: float
+    """Red shift expected from reabsorption on the way to the detector (inner filter estimate)."""
+    expected_spectral_angle_deg: float
+    passed: bool
+    threshold: str
+
+
+class Checks(BaseModel):
+    """All checks of a result; ``passed`` is True when every assessable check passed."""
+
+    passed: bool
+    energy: list[Check]
+    spectral: list[SpectralAgreement]
+    notes: list[str] = []
+
+
+def _angle(a: np.ndarray, b: np.ndarray) -> float:
+    na, nb = np.linalg.norm(a), np.linalg.norm(b)
+    if na == 0 or nb == 0:
+        return 90.0
+    return math.degrees(math.acos(min(1.0, max(-1.0, float(a @ b) / (na * nb)))))
+
+
+def _metrics(d: np.ndarray, e: np.ndarray, wl: np.ndarray) -> tuple[float, float, float, float]:
+    """Spectral angle (deg), NRMSE, peak shift and centroid shift (nm) of shape ``d`` against ``e``."""
+    sd, se = d.sum(), e.sum()
+    dn = d / sd if sd > 0 else d
+    en = e / se
+    angle = _angle(dn, en)
+    mask = (dn > 0) | (en > 0)
+    nrmse = float(np.sqrt(np.mean((dn[mask] - en[mask]) ** 2)) / en.max())
+    peak = float(wl[int(np.argmax(dn))] - wl[int(np.argmax(en))])
+    centroid = float((wl * dn).sum() - (wl * en).sum())
+    return angle, nrmse, peak, centroid
+
+
+def _excitation_depth_cm(mu: float, length: float) -> float:
+    """Mean depth of Beer-Lambert absorption over a path of ``length`` with attenuation ``mu``."""
+    if mu * length < 1e-6:
+        return 0.5 * length
+    return 1.0 / mu - length * math.exp(-mu * length) / (-math.expm1(-mu * length))
+
+
+def energy_checks(scene, result, ki) -> list[Check]:
+    """Ledger closure, detected energy, Stokes loss and quantum-yield checks."""
+    out = []
+    keys = [k for k in result.ledger if k != "fluorescence_escaped"]
+    s = sum(result.ledger[k] for k in keys)
+    out.append(Check(name="photon ledger closes", passed=abs(s - 1) <= LEDGER_TOLERANCE, value=s, stderr=0.0,
+                     threshold=f"|sum - 1| <= {LEDGER_TOLERANCE:g}"))
+    keys = [k for k in result.energy_ledger if k != "fluorescence_escaped"]
+    s = sum(result.energy_ledger[k] for k in keys)
+    out.append(Check(name="energy ledger closes", passed=abs(s - 1) <= LEDGER_TOLERANCE, value=s, stderr=0.0,
+                     threshold=f"|sum - 1| <= {LEDGER_TOLERANCE:g}"))
+    # mean launched photon energy in units of hc / 1 nm
+    if ki.source_line >= 0:
+        e0 = ki.inv_wavelength[ki.source_line]
+    else:
+        p = np.diff(np.concatenate(([0.0], ki.source_cdf)))
+        e0 = float((p * ki.inv_wavelength[: p.size]).sum())
+    step = scene.spectral_grid.step_nm
+    for name, det in result.detectors.items():
+        wl = np.asarray(det.wavelength_nm)
+        energy = np.asarray(det.photons_per_nm) * step / wl / e0
+        err = np.sqrt(((np.asarray(det.photons_per_nm_stderr) * step / wl / e0) ** 2).sum())
+        total = float(energy.sum())
+        out.append(Check(name=f"detector '{name}': detected energy <= emitted energy", passed=total <= 1 + N_SIGMA * err,
+                         value=total, stderr=float(err), threshold=f"<= 1 + {N_SIGMA:g} sigma (fraction of the energy "
+                                                                   "the light emitted)"))
+    sl, sl_se = result.energy_ledger["stokes_loss"], result.energy_ledger_stderr["stokes_loss"]
+    out.append(Check(name="Stokes loss is non-negative", passed=sl >= -N_SIGMA * sl_se, value=sl, stderr=sl_se,
+                     threshold=f">= -{N_SIGMA:g} sigma"))
+    for f in scene.medium.fluorophores:
+        t = result.fluorophores[f.name]
+        excess = t.emitted - f.quantum_yield * t.absorbed
+        err = math.hypot(t.emitted_stderr, f.quantum_yield * t.absorbed_stderr)
+        out.append(Check(name=f"fluorophore '{f.name}': emitted <= quantum yield x absorbed",
+                         passed=excess <= N_SIGMA * err, value=excess, stderr=err,
+                         threshold=f"emitted - QY * absorbed <= {N_SIGMA:g} sigma"))
+    return out
+
+
+def _face_distance(scene, ki, face_code: int, wavelength_index: int) -> float:
+    """Distance (cm) from the mean excitation point on the beam axis to the plane of a detector's face."""
+    axis = face_code >> 1
+    lo, hi = ki.inner_lo[axis], ki.inner_hi[axis]
+    entry_axis = ki.entry_face >> 1
+    span = ki.inner_hi[entry_axis] - ki.inner_lo[entry_axis]
+    d = ki.src_dir
+    path = span / max(abs(d[entry_axis]), 1e-6)
+    depth = _excitation_depth_cm(float(ki.mu_t[wavelength_index]), float(path))
+    start = ki.src_pos.copy()
+    start[entry_axis] = ki.inner_lo[entry_axis] if d[entry_axis] > 0 else ki.inner_hi[entry_axis]
+    point = start + depth * d
+    if not np.isfinite(lo) or not np.isfinite(hi):
+        return 0.0
+    plane = hi if face_code & 1 else lo
+    return float(abs(plane - point[axis]))
+
+
+def spectral_checks(scene, result, ki, rng_seed: int) -> tuple[list[SpectralAgreement], list[str]]:
+    """Spectral agreement of every detector's fluorescence with each dye's measured emission."""
+    from .lower import kernel_wavelengths, medium_coefficients
+
+    out, notes = [], []
+    fls = scene.medium.fluorophores
+    if not fls:
+        return out, notes
+    wl = scene.spectral_grid.centres_nm
+    step = scene.spectral_grid.step_nm
+    n = result.provenance.photons
+    coef = medium_coefficients(scene, kernel_wavelengths(scene)[0])
+    mu_a = coef["mu_a"] + coef["mu_a_fluorophores"].sum(axis=0)
+    mu_a = mu_a[: wl.size]
+    rng = np.random.default_rng(rng_seed)
+    excitation_index = ki.source_line if ki.source_line >= 0 else int(np.searchsorted(ki.source_cdf, 0.5))
+    for k, det in enumerate(scene.detectors):
+        spd = result.detectors[det.name]
+        for i, f in enumerate(fls):
+            per_nm = spd.fluorescence_by_fluorophore.get(f.name) if len(fls) > 1 else spd.fluorescence_photons_per_nm
+            counts = np.rint(np.asarray(per_nm) * n * step)
+            total = int(counts.sum())
+            if total < MIN_COUNTS:
+                notes.append(f"detector '{det.name}', '{f.name}': {total} fluorescence photons detected, fewer than "
+                             f"{MIN_COUNTS}; spectral agreement not assessed (run more photons)")
+                continue
+            e = np.diff(np.concatenate(([0.0], ki.emission_cdf[i])))
+            angle, nrmse, peak, centroid = _metrics(counts, e, wl)
+            boot = np.array([_metrics(rng.poisson(counts).astype(float), e, wl)
+                             for _ in range(BOOTSTRAP_REPLICATES)])
+            sd = boot.std(axis=0, ddof=1)
+            floor = np.array([_angle(rng.poisson(e / e.sum() * total).astype(float) / total, e / e.sum())
+                              for _ in range(BOOTSTRAP_REPLICATES)])
+            length = _face_distance(scene, ki, scene.face_index(det.face), excitation_index)
+            filtered = e * np.exp(-mu_a * length)
+            if filtered.sum() > 0:
+                expected_shift = float((wl * filtered).sum() / filtered.sum() - (wl * e).sum() / e.sum())
+                expected_angle = _angle(filtered, e)
+            else:
+                expected_shift, expected_angle = 0.0, 0.0
+            tol_shift = N_SIGMA * sd[3] + 0.5 * abs(expected_shift) + 0.5 * step
+            tol_angle = expected_angle + float(floor.mean() + N_SIGMA * floor.std(ddof=1)) + 1.0
+            passed = abs(centroid - expected_shift) <= tol_shift and angle <= tol_angle
+            out.append(SpectralAgreement(
+                detector=det.name, fluorophore=f.name, counts=total,
+                spectral_angle_deg=angle, spectral_angle_deg_stderr=float(sd[0]),
+                spectral_angle_noise_floor_deg=float(floor.mean()), nrmse=nrmse, nrmse_stderr=float(sd[1]),
+                peak_shift_nm=peak, peak_shift_nm_stderr=float(sd[2]), centroid_shift_nm=centroid,
+                centroid_shift_nm_stderr=float(sd[3]), expected_centroid_shift_nm=expected_shift,
+                expected_spectral_angle_deg=expected_angle, passed=passed,
+                threshold=(f"|centroid shift - expected| <= {N_SIGMA:g} sigma + half the expected shift + half a "
+                           f"bin (= {tol_shift:.3g} nm) and spectral angle <= expected inner-filter angle + noise "
+                           f"floor (mean + {N_SIGMA:g} sd) + 1 deg (= {tol_angle:.3g} deg)"),
+            ))
+    return out, notes
+
+
+def run_checks(scene, result, ki=None) -> Checks:
+    """All checks of ``result`` (a :class:`~simulator.result.SimulationResult` of ``scene``)."""
+    from .lower import lower_scene
+
+    ki = ki if ki is not None else lower_scene(scene)
+    energy = energy_checks(scene, result, ki)
+    spectral, notes = spectral_checks(scene, result, ki, rng_seed=scene.seed)
+    return Checks(passed=all(c.passed for c in energy) and all(s.passed for s in spectral), energy=energy,
+                  spectral=spectral, notes=notes)
