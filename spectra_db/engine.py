@@ -61,13 +61,30 @@ def get_engine(url: str | None = None) -> Engine:
         if engine is None:
             engine = _engines[url] = make_engine(url)
         if url not in _ready:
-            from .migrate import upgrade
-            from .seed import seed_catalog
-
-            upgrade(engine)
-            seed_catalog(engine)
+            _prepare(engine)
             _ready.add(url)
     return engine
+
+
+def _prepare(engine: Engine, attempts: int = 5) -> None:
+    """Migrate and seed; another process doing the same at the same moment makes one attempt fail, so retry."""
+    import time
+
+    from sqlalchemy.exc import DBAPIError
+
+    from .migrate import upgrade
+    from .repository import SpectraError
+    from .seed import seed_catalog
+
+    for attempt in range(attempts):
+        try:
+            upgrade(engine)
+            seed_catalog(engine)
+            return
+        except (DBAPIError, SpectraError):
+            if attempt == attempts - 1:
+                raise
+            time.sleep(0.2 * (attempt + 1))
 
 
 def dispose_all() -> None:

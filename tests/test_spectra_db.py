@@ -606,3 +606,33 @@ def test_relative_to_extinction_refuses_a_zero_reference():
     # an all-zero spectrum without a peak wavelength is refused with the same kind of error
     with pytest.raises(SpectraError):
         relative_to_extinction([400.0, 500.0], [0.0, 0.0], 1e4, None)
+
+
+def _first_use_in_a_fresh_process(url: str) -> list[tuple[str, int]]:
+    import os
+
+    os.environ["FLUOROSIM_DATABASE_URL"] = url
+    from spectra_db import SpectraRepository
+
+    return sorted((r.id, r.version) for r in SpectraRepository().list_records())
+
+
+def test_processes_creating_the_database_at_the_same_time_agree(tmp_path):
+    """Several processes opening a new database at once (service workers, xdist) migrate and seed it once."""
+    import multiprocessing
+
+    from sqlalchemy import func, select
+    from sqlalchemy.orm import Session
+
+    from spectra_db.engine import make_engine
+    from spectra_db.models import Record
+
+    url = f"sqlite:///{tmp_path / 'race.db'}"
+    with multiprocessing.get_context("spawn").Pool(4) as pool:
+        listings = pool.map(_first_use_in_a_fresh_process, [url] * 4)
+    assert all(listing == listings[0] for listing in listings)
+    assert {v for _, v in listings[0]} == {1}
+    engine = make_engine(url)
+    with Session(engine) as session:
+        assert session.scalar(select(func.count()).select_from(Record)) == len(listings[0])
+    engine.dispose()
