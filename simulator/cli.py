@@ -15,52 +15,24 @@ from typing import Annotated
 
 import typer
 from pydantic import ValidationError
-from rich.console import Console
+
+from .clitools import EXIT_BAD_INPUT, err, fail, format_validation_error  # noqa: F401 (re-exported)
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="fluorosim: spectral Monte Carlo of "
                   "fluorescent, scattering media in slabs and cuvettes.")
-err = Console(stderr=True)
-
-EXIT_BAD_INPUT = 2
-_TAGS = {"slab", "cuvette", "number", "spectrum", "power_law"}
-
-
-def format_validation_error(exc: ValidationError) -> list[str]:
-    """One line per error: the dotted field path, the message, and the offending value when short."""
-    lines = []
-    for e in exc.errors(include_url=False):
-        loc = ".".join(str(p) for p in e["loc"] if not (isinstance(p, str) and p in _TAGS))
-        msg = e["msg"].removeprefix("Value error, ")
-        value = e.get("input")
-        shown = ""
-        if value is not None and not isinstance(value, (dict, list)):
-            text = repr(value)
-            if len(text) <= 60:
-                shown = f" (got {text})"
-        lines.append(f"{loc}: {msg}{shown}" if loc else f"{msg}{shown}")
-    return lines
-
-
-def _fail(message: str, details: list[str] = ()) -> None:
-    err.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
-    for line in details:
-        err.print(f"  {line}", highlight=False, markup=False, soft_wrap=True)
-    raise typer.Exit(EXIT_BAD_INPUT)
-
-
 def _read_scene(path: Path):
     from .scene import Scene
 
     try:
         text = path.read_text()
     except OSError as exc:
-        _fail(f"cannot read scene file {str(path)!r}: {exc.strerror or exc}")
+        fail(f"cannot read scene file {str(path)!r}: {exc.strerror or exc}")
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
-        _fail(f"{path}: not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}")
+        fail(f"{path}: not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}")
     if not isinstance(data, dict):
-        _fail(f"{path}: a scene must be a JSON object")
+        fail(f"{path}: a scene must be a JSON object")
     return Scene, data
 
 
@@ -126,12 +98,12 @@ def simulate(
     try:
         model = Scene.model_validate(data)
     except ValidationError as exc:
-        _fail(f"invalid scene {str(scene)!r}:", format_validation_error(exc))
+        fail(f"invalid scene {str(scene)!r}:", format_validation_error(exc))
     if threads is not None:
         import numba
 
         if not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
-            _fail(f"--threads must be between 1 and {numba.config.NUMBA_NUM_THREADS} (got {threads})")
+            fail(f"--threads must be between 1 and {numba.config.NUMBA_NUM_THREADS} (got {threads})")
     from .api import simulate as run
 
     bar = _LazyProgress(enabled=progress and err.is_terminal)
@@ -146,6 +118,6 @@ def simulate(
         try:
             output.write_text(text + "\n")
         except OSError as exc:
-            _fail(f"cannot write {str(output)!r}: {exc.strerror or exc}")
+            fail(f"cannot write {str(output)!r}: {exc.strerror or exc}")
         err.print(f"wrote {output} ({result.provenance.photons:,} photons in {result.elapsed_s:.2f} s)",
                   highlight=False)

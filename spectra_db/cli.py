@@ -13,12 +13,12 @@ from pydantic import ValidationError
 from rich.console import Console
 from rich.table import Table
 
+from simulator.clitools import err, fail, format_validation_error
+
 app = typer.Typer(no_args_is_help=True, help="Measured dye, protein and solvent spectra (the spectra database).")
 out = Console()
 if not out.is_terminal:  # piped or captured: do not squeeze tables into 80 columns
     out = Console(width=200)
-err = Console(stderr=True)
-EXIT_BAD_INPUT = 2
 
 
 class ExcitationKind(str, Enum):
@@ -26,13 +26,6 @@ class ExcitationKind(str, Enum):
 
     molar_extinction = "molar_extinction"
     relative = "relative"
-
-
-def _fail(message: str, details: list[str] = ()) -> None:
-    err.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
-    for line in details:
-        err.print(f"  {line}", highlight=False, markup=False, soft_wrap=True)
-    raise typer.Exit(EXIT_BAD_INPUT)
 
 
 def _repo():
@@ -92,7 +85,7 @@ def show(
         rec = repo.get(record_id, version)
         spectra = [repo.spectrum(record_id, s.role, s.variant, rec.version) for s in rec.spectra]
     except SpectraError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     if as_json:
         data = rec.model_dump()
         data["spectra"] = [s.model_dump() for s in spectra]
@@ -119,7 +112,7 @@ def show(
         try:
             plot_record(rec, spectra, plot)
         except OSError as exc:
-            _fail(f"cannot write {str(plot)!r}: {exc.strerror or exc}")
+            fail(f"cannot write {str(plot)!r}: {exc.strerror or exc}")
         err.print(f"wrote {plot}", highlight=False)
 
 
@@ -161,10 +154,8 @@ def import_(
             clip_negative=clip_negative)
         rec = _repo().add(create, new_version=new_version)
     except ValidationError as exc:
-        from simulator.cli import format_validation_error
-
-        _fail("invalid record:", format_validation_error(exc))
+        fail("invalid record:", format_validation_error(exc))
     except (SpectraError, ValueError) as exc:
-        _fail(str(exc))
+        fail(str(exc))
     err.print(f"imported {rec.id} version {rec.version} ({len(rec.spectra)} spectra)"
               + (f"; missing for simulation: {', '.join(rec.missing)}" if rec.missing else ""), highlight=False)

@@ -1,0 +1,41 @@
+"""Helpers shared by the command lines: error output on stderr and validation-error formatting."""
+
+from __future__ import annotations
+
+import typer
+from pydantic import ValidationError
+from rich.console import Console
+
+from .scene import UNION_TAGS
+
+err = Console(stderr=True)
+
+EXIT_BAD_INPUT = 2
+LOCATION_TAGS = {"slab", "cuvette", *UNION_TAGS}
+"""Union tags pydantic puts into error locations; dropped so that a location reads as the field's path."""
+
+
+def format_validation_error(exc: ValidationError) -> list[str]:
+    """One line per error: the dotted field path, the message, and the offending value when short."""
+    lines = []
+    for e in exc.errors(include_url=False):
+        loc = ".".join(str(p) for p in e["loc"] if not (isinstance(p, str) and p in LOCATION_TAGS))
+        msg = e["msg"].removeprefix("Value error, ")
+        value = e.get("input")
+        shown = ""
+        if value is not None and not isinstance(value, (dict, list)):
+            text = repr(value)
+            if len(text) <= 60:
+                shown = f" (got {text})"
+        lines.append(f"{loc}: {msg}{shown}" if loc else f"{msg}{shown}")
+    return lines
+
+
+def fail(message: str, details: list[str] = ()) -> None:
+    """Print an error (and one line per detail) on stderr and exit with status 2."""
+    err.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    for line in details:
+        err.print(f"  {line}", highlight=False, markup=False, soft_wrap=True)
+    raise typer.Exit(EXIT_BAD_INPUT)
+
+
