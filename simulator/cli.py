@@ -16,7 +16,7 @@ from typing import Annotated
 import typer
 from pydantic import ValidationError
 
-from .clitools import EXIT_BAD_INPUT, err, fail, format_validation_error  # noqa: F401 (re-exported)
+from .clitools import err, fail, format_validation_error
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="fluorosim: spectral Monte Carlo of "
                   "fluorescent, scattering media in slabs and cuvettes.")
