@@ -118,9 +118,18 @@ def energy_checks(scene, result, ki) -> list[Check]:
         e0 = float((p * ki.inv_wavelength[: p.size]).sum())
     step = scene.spectral_grid.step_nm
     for name, det in result.detectors.items():
-        wl = np.asarray(det.wavelength_nm)
-        energy = np.asarray(det.photons_per_nm) * step / wl / e0
-        err = np.sqrt(((np.asarray(det.photons_per_nm_stderr) * step / wl / e0) ** 2).sum())
+        # photon energy per bin: the bin centre's, except that elastic light from a line source keeps the line's
+        inv = 1.0 / np.asarray(det.wavelength_nm)
+        total_pn = np.asarray(det.photons_per_nm)
+        fluor_pn = np.asarray(det.fluorescence_photons_per_nm)
+        if ki.source_line >= 0:
+            elastic = total_pn - fluor_pn
+            energy = (fluor_pn * inv + elastic * ki.inv_wavelength[ki.source_line]) * step / e0
+            per_photon = np.where(total_pn > 0, energy / np.where(total_pn > 0, total_pn * step, 1.0), inv / e0)
+        else:
+            energy = total_pn * inv * step / e0
+            per_photon = inv / e0
+        err = np.sqrt(((np.asarray(det.photons_per_nm_stderr) * step * per_photon) ** 2).sum())
         total = float(energy.sum())
         out.append(Check(name=f"detector '{name}': detected energy <= emitted energy", passed=total <= 1 + N_SIGMA * err,
                          value=total, stderr=float(err), threshold=f"<= 1 + {N_SIGMA:g} sigma (fraction of the energy "
