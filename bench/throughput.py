@@ -200,6 +200,22 @@ def bench_scene(key: str, threads_list: list[int], seconds: float, chunks_per_th
     return rows
 
 
+def paired_speedup(key: str, photons: int, n_all: int, pairs: int) -> dict:
+    """Speed-up from interleaved pairs: a 1-thread and an all-thread run of the same photons, back to back.
+
+    On a shared VM the single-core speed drifts by +-15 % over minutes, so best-of-N figures taken minutes apart
+    mix that drift into their ratio; the ratio within a pair does not.
+    """
+    scene = SCENES[key]["scene"]
+    ratios = []
+    for _ in range(pairs):
+        one = timed_run(scene, photons, 1)
+        full = timed_run(scene, photons, n_all)
+        ratios.append(one["elapsed_s"] / full["elapsed_s"])
+    return {"threads": n_all, "photons": photons, "ratios": ratios, "median": statistics.median(ratios),
+            "min": min(ratios), "max": max(ratios)}
+
+
 def reference_speedup(quick: bool) -> dict:
     """Speed-up of a trivial compute-bound prange kernel, all threads vs 1: the machine's own scaling."""
     from numba import njit, prange
@@ -299,13 +315,15 @@ def markdown(report: dict) -> str:
                      "configuration(s) "
                      "(last column); those timings are not clean; rerun on an idle machine")
     lines.append("")
-    lines.append("| scene | speed-up, best photons/s, all threads vs 1 |")
-    lines.append("|---|---:|")
+    lines.append("| scene | speed-up, best photons/s, all threads vs 1 | speed-up, interleaved pairs: median (min-max) |")
+    lines.append("|---|---:|---:|")
     for key, s in report["speedup"].items():
-        lines.append(f"| {key} | {s['speedup']:.2f}x on {s['threads']} threads |")
+        p = report["paired_speedup"][key]
+        lines.append(f"| {key} | {s['speedup']:.2f}x on {s['threads']} threads | {p['median']:.2f}x "
+                     f"({p['min']:.2f}-{p['max']:.2f}, {len(p['ratios'])} pairs of {p['photons']:,} photons) |")
     ref = report["reference_speedup"]
     lines.append(f"| reference: trivial compute-bound prange kernel (the machine's own scaling) | "
-                 f"{ref['speedup']:.2f}x on {ref['threads']} threads |")
+                 f"{ref['speedup']:.2f}x on {ref['threads']} threads | |")
     lines.append("")
     f = report["fresh_process_s"]
     lines.append(f"first simulation in a fresh process (import + 1000-photon MCML slab), numba cache warm: "
@@ -325,6 +343,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=None, help="minimum seconds per timed run (default 2)")
     ap.add_argument("--chunks-per-thread", type=int, default=None, help="minimum chunks per thread (default 8)")
     ap.add_argument("--repeats", type=int, default=3, help="timed runs per configuration (default 3)")
+    ap.add_argument("--pairs", type=int, default=None, help="interleaved 1/all-thread pairs (default 5; 2 quick)")
     args = ap.parse_args(argv)
     seconds = args.seconds if args.seconds is not None else (0.5 if args.quick else 2.0)
     cpt = args.chunks_per_thread if args.chunks_per_thread is not None else (2 if args.quick else 8)
@@ -340,6 +359,9 @@ def main(argv: list[str] | None = None) -> int:
         one = next(r for r in rows if r["scene"] == key and r["threads"] == 1)
         full = next(r for r in rows if r["scene"] == key and r["threads"] == n_all)
         speedup[key] = {"threads": n_all, "speedup": full["photons_per_s_best"] / one["photons_per_s_best"]}
+    pairs = args.pairs if args.pairs is not None else (2 if args.quick else 5)
+    paired = {key: paired_speedup(key, next(r for r in rows if r["scene"] == key and r["threads"] == n_all)[
+        "photons_per_run"], n_all, pairs) for key in SCENES}
     try:
         layer = numba.threading_layer()
     except ValueError:
@@ -359,6 +381,7 @@ def main(argv: list[str] | None = None) -> int:
         "warmup_s": warm,
         "rows": rows,
         "speedup": speedup,
+        "paired_speedup": paired,
         "reference_speedup": reference_speedup(args.quick),
         "fresh_process_s": fresh_process_times(),
     }

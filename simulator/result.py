@@ -127,22 +127,23 @@ class Tally:
         self.work = np.zeros(tk.N_WORK, dtype=np.int64)
 
     def add_chunks(self, raw: tuple, n_photons: np.ndarray) -> None:
-        """Add the per-chunk output of :func:`~simulator.kernels.transport.run_chunks`, one chunk at a time."""
+        """Add the per-chunk output of :func:`~simulator.kernels.transport.run_chunks`.
+
+        Integer tallies are exact in any order and are summed at once; float tallies are added one chunk at a
+        time, in chunk order, so that their rounding does not depend on how chunks were batched.
+        """
         fates, energy, energy_sq, energy_xy, launched, det_count, det_fluor, fl_abs, fl_emit, fl_sq, work = raw
+        for total, part in ((self.fates, fates), (self.det_count, det_count), (self.det_fluor, det_fluor),
+                            (self.fl_abs, fl_abs), (self.fl_emit, fl_emit), (self.fl_sq, fl_sq),
+                            (self.work, work)):
+            total += part.sum(axis=0)
         for c in range(fates.shape[0]):
-            self.fates += fates[c]
             self.energy += energy[c]
             self.energy_sq += energy_sq[c]
             self.energy_xy += energy_xy[c]
             self.launched += launched[c]
-            self.det_count += det_count[c]
-            self.det_fluor += det_fluor[c]
-            self.fl_abs += fl_abs[c]
-            self.fl_emit += fl_emit[c]
-            self.fl_sq += fl_sq[c]
-            self.work += work[c]
-            self.photons += int(n_photons[c])
-            self.chunks += 1
+        self.photons += int(np.sum(n_photons))
+        self.chunks += int(fates.shape[0])
 
 
 def binomial_stderr(counts: np.ndarray, n: int) -> np.ndarray:

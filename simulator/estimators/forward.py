@@ -21,7 +21,7 @@ Progress = Callable[[int, int], None]
 """Callback ``progress(photons_done, photons_total)``, called after every batch of chunks."""
 
 
-BATCH_SECONDS = 0.5
+BATCH_SECONDS = 1.0
 """Target duration of one kernel call: the granularity of progress reports (and, later, cancellation)."""
 MAX_BATCH_BYTES = 64 * 2**20
 """Cap on the per-chunk detector tallies one kernel call may allocate."""
@@ -38,7 +38,7 @@ def run_forward(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int
     photons, seed, chunk_photons : int
         Run size, scene seed and chunk size (see :mod:`simulator.seeding`).
     threads : int
-        Numba threads in use. Batches start at one chunk per thread and grow (up to 16 per thread, and within
+        Numba threads in use. Batches start at four chunks per thread and grow (up to 64 per thread, and within
         ``MAX_BATCH_BYTES``) to last about ``BATCH_SECONDS``: more chunks per call balance the threads better
         (numba splits a ``prange`` statically). The batch size does not change the result.
     batch_chunks : int, optional
@@ -50,8 +50,8 @@ def run_forward(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int
     tally = Tally(n_detectors=ki.det_face.shape[0], n_bins=ki.source_cdf.shape[0],
                   n_fluorophores=ki.quantum_yield.shape[0])
     bytes_per_chunk = 16 * max(1, ki.det_face.shape[0]) * ki.source_cdf.shape[0] + 1024
-    max_batch = max(threads, min(16 * threads, MAX_BATCH_BYTES // bytes_per_chunk))
-    batch = batch_chunks or threads
+    max_batch = max(threads, min(64 * threads, MAX_BATCH_BYTES // bytes_per_chunk))
+    batch = batch_chunks or min(4 * threads, max_batch)
     first = 0
     while first < sizes.size:
         n = sizes[first:first + batch]
