@@ -70,6 +70,29 @@ def list_(
     out.print(table)
 
 
+def _molar_extinction(rec, spectra) -> dict | None:
+    """The molar extinction spectrum a scene would use: the excitation, scaled when it is relative."""
+    from .importers import relative_to_extinction
+    from .repository import SpectraError
+
+    exc = next((s for s in spectra if s.role == "excitation" and s.is_default), None)
+    if exc is None:
+        return None
+    if exc.units == "M^-1 cm^-1":
+        return {"wavelength_nm": exc.wavelength_nm, "per_M_per_cm": exc.values, "derived_from": "excitation "
+                "(molar extinction as measured)"}
+    if rec.extinction_peak_per_M_per_cm is None:
+        return None
+    try:
+        eps = relative_to_extinction(exc.wavelength_nm, exc.values, rec.extinction_peak_per_M_per_cm,
+                                     rec.extinction_peak_nm)
+    except SpectraError:
+        return None
+    at = f" at {rec.extinction_peak_nm:g} nm" if rec.extinction_peak_nm is not None else " (its maximum)"
+    return {"wavelength_nm": exc.wavelength_nm, "per_M_per_cm": eps.tolist(),
+            "derived_from": f"relative excitation scaled to {rec.extinction_peak_per_M_per_cm:g} M^-1 cm^-1{at}"}
+
+
 @app.command()
 def show(
     record_id: Annotated[str, typer.Argument(metavar="ID", help="Record id, e.g. egfp.")],
@@ -89,6 +112,7 @@ def show(
     if as_json:
         data = rec.model_dump()
         data["spectra"] = [s.model_dump() for s in spectra]
+        data["molar_extinction"] = _molar_extinction(rec, spectra)
         sys.stdout.write(json.dumps(data, indent=1) + "\n")
     else:
         out.print(f"[bold]{rec.name}[/] ({rec.id}, version {rec.version}, {rec.kind})", highlight=False)
