@@ -423,6 +423,8 @@ class Scene(StrictModel):
     max_fluorescence_events: Annotated[int, Field(ge=0, le=10**9)] | None = None
     max_interactions_per_photon: Annotated[int, Field(ge=10, le=10**9)] = 10_000_000
     chunk_photons: Annotated[int, Field(ge=1, le=10**8)] = 16_384
+    estimator: Literal["forward"] = "forward"
+    """Which estimator runs the scene. Only the forward photon tracer exists so far (see docs/estimators.md)."""
     records_used: list[dict[str, Any]] = []
     """Database records behind the scene's spectra (filled in by :mod:`simulator.resolve`)."""
 
