@@ -147,7 +147,7 @@ def energy_checks(scene, result, ki) -> list[Check]:
     return out
 
 
-def _face_distance(scene, ki, face_code: int, wavelength_index: int) -> float:
+def _face_distance(ki, face_code: int, wavelength_index: int) -> float:
     """Distance (cm) from the mean excitation point on the beam axis to the plane of a detector's face."""
     axis = face_code >> 1
     lo, hi = ki.inner_lo[axis], ki.inner_hi[axis]
@@ -167,8 +167,6 @@ def _face_distance(scene, ki, face_code: int, wavelength_index: int) -> float:
 
 def spectral_checks(scene, result, ki, rng_seed: int) -> tuple[list[SpectralAgreement], list[str]]:
     """Spectral agreement of every detector's fluorescence with each dye's measured emission."""
-    from .lower import kernel_wavelengths, medium_coefficients
-
     out, notes = [], []
     fls = scene.medium.fluorophores
     if not fls:
@@ -176,9 +174,8 @@ def spectral_checks(scene, result, ki, rng_seed: int) -> tuple[list[SpectralAgre
     wl = scene.spectral_grid.centres_nm
     step = scene.spectral_grid.step_nm
     n = result.provenance.photons
-    coef = medium_coefficients(scene, kernel_wavelengths(scene)[0])
-    mu_a = coef["mu_a"] + coef["mu_a_fluorophores"].sum(axis=0)
-    mu_a = mu_a[: wl.size]
+    # total absorption on the grid's bins: mu_t times the probability that an interaction is not a scattering
+    mu_a = (ki.mu_t * (1.0 - ki.interact_cdf[:, 0]))[: wl.size]
     rng = np.random.default_rng(rng_seed)
     excitation_index = ki.source_line if ki.source_line >= 0 else int(np.searchsorted(ki.source_cdf, 0.5))
     for k, det in enumerate(scene.detectors):
@@ -198,7 +195,7 @@ def spectral_checks(scene, result, ki, rng_seed: int) -> tuple[list[SpectralAgre
             sd = boot.std(axis=0, ddof=1)
             floor = np.array([_angle(rng.poisson(e / e.sum() * total).astype(float) / total, e / e.sum())
                               for _ in range(BOOTSTRAP_REPLICATES)])
-            length = _face_distance(scene, ki, scene.face_index(det.face), excitation_index)
+            length = _face_distance(ki, scene.face_index(det.face), excitation_index)
             filtered = e * np.exp(-mu_a * length)
             if filtered.sum() > 0:
                 expected_shift = float((wl * filtered).sum() / filtered.sum() - (wl * e).sum() / e.sum())

@@ -243,15 +243,9 @@ class SlabGeometry(StrictModel):
     n_below: Index = 1.0
     slides: Slides | None = None
 
-    @property
-    def faces(self) -> tuple[str, ...]:
-        """Face names."""
-        return SLAB_FACES
-
-    @property
-    def entry_face(self) -> str:
-        """Default face where light enters."""
-        return "top"
+    faces: ClassVar[tuple[str, ...]] = SLAB_FACES
+    entry_face: ClassVar[str] = "top"
+    """Default face where light enters."""
 
 
 class CuvetteGeometry(StrictModel):
@@ -268,15 +262,9 @@ class CuvetteGeometry(StrictModel):
     n_medium: Index | None = None
     n_outside: Index = 1.0
 
-    @property
-    def faces(self) -> tuple[str, ...]:
-        """Face names."""
-        return CUVETTE_FACES
-
-    @property
-    def entry_face(self) -> str:
-        """Default face where light enters."""
-        return "-x"
+    faces: ClassVar[tuple[str, ...]] = CUVETTE_FACES
+    entry_face: ClassVar[str] = "-x"
+    """Default face where light enters."""
 
 
 Geometry = Annotated[SlabGeometry | CuvetteGeometry, Field(discriminator="kind")]

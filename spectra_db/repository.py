@@ -191,7 +191,7 @@ class SpectraRepository:
                                    f"{exc.orig}") from exc
             return _public(rec)
 
-    def set_meta(self, key: str, value: str, session: Session | None = None) -> None:
+    def set_meta(self, key: str, value: str) -> None:
         """Set a value of the meta table."""
         with Session(self.engine) as s, s.begin():
             row = s.get(Meta, key)
