@@ -178,7 +178,7 @@ def spectral_checks(scene, result, ki, rng_seed: int) -> tuple[list[SpectralAgre
     mu_a = (ki.mu_t * (1.0 - ki.interact_cdf[:, 0]))[: wl.size]
     rng = np.random.default_rng(rng_seed)
     excitation_index = ki.source_line if ki.source_line >= 0 else int(np.searchsorted(ki.source_cdf, 0.5))
-    for k, det in enumerate(scene.detectors):
+    for det in scene.detectors:
         spd = result.detectors[det.name]
         for i, f in enumerate(fls):
             per_nm = spd.fluorescence_by_fluorophore.get(f.name) if len(fls) > 1 else spd.fluorescence_photons_per_nm

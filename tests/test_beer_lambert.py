@@ -22,7 +22,6 @@ be 0. Ledger fractions are multinomial, with binomial standard error ``sqrt(p (1
 category with no counts is still tested. Tolerance: 4 sigma. Seeds are fixed.
 """
 
-import functools
 import math
 
 import pytest

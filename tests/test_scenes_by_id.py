@@ -415,7 +415,7 @@ def test_a_user_fluorophore_imported_from_csv_simulates_its_emission_spectrum(tm
         assert k[p_bin == 0].sum() == 0
         # chi-square on groups of adjacent bins with >= 10 expected counts each
         expected = n * p_bin
-        groups, obs_g, exp_g, acc_o, acc_e = [], [], [], 0, 0.0
+        obs_g, exp_g, acc_o, acc_e = [], [], 0, 0.0
         for kk, ee in zip(k, expected):
             acc_o += kk
             acc_e += ee
