@@ -33,7 +33,7 @@ from spectra_db.models import Meta, Record, Spectrum
 from spectra_db.schemas import RecordCreate, SpectrumCreate
 from spectra_db.seed import load_catalog
 
-PG_BIN_DIRS = ("/usr/local/bin", "/usr/lib/postgresql/15/bin")
+PG_BIN_DIRS = ("/usr/local/bin", *sorted(str(p) for p in Path("/usr/lib/postgresql").glob("*/bin")))
 STEP_TIMEOUT_S = 45  # each subprocess; initdb + start together stay well under a minute
 SERVER_USER = "postgres"
 DB_USER = "fluorosim"
