@@ -1,0 +1,430 @@
+"""Detector-side estimator of detected fluorescence (single fluorescence event), after Abdellah et al. 2017.
+
+See docs/estimators.md. The detected fluorescence of detector D in bin m splits by how the excitation reached the
+fluorophore:
+
+* scattered excitation (a smooth emission density): paths start at D at lambda_m (a point on the aperture, a
+  cosine-distributed direction inside the acceptance cone, Fresnel into the medium) and walk elastically; at every
+  collision x the emission density there, sum_i mu_a,i(lambda_x) QY_i f_i(m) phi_scat(x), is scored (collision
+  estimator) with the detector's etendue factor E n_out^2 / (4 pi n_medium^2). phi_scat(x), the fluence of
+  excitation that has scattered at least once, is estimated by next-event estimation to the ballistic beam
+  (equiangular sampling along a sampled polyline of the beam: its Fresnel reflections included) plus a walk at
+  lambda_x continued from x with the same connection at every collision;
+* ballistic excitation (a line: no volume point can hit it): the emission point is sampled on the beam
+  (proportional to mu_a,i T(s)) and the emitted photon continues at lambda_m with the forward kernel's physics.
+
+References
+----------
+Abdellah, Bilgili, Eilemann, Markram, Schurmann, arXiv:1706.03024 (2017); Kulla & Fajardo, "Importance sampling
+techniques for path tracing in participating media", EGSR 2012 (equiangular sampling).
+"""
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .flags import JIT, JIT_PARALLEL
+from .rng import next_uniform
+from .sampling import hg_pdf_cos, rotate_direction_cs, sample_cdf, sample_disk, sample_hg_cos, sample_isotropic
+from .transport import (
+    REGION_MEDIUM,
+    REGION_WALL,
+    _entry_distance,
+    _exit_distance,
+    _interface,
+    _move_to_exit_plane,
+    _sample_azimuth,
+)
+
+EV_COLLISION = 0
+EV_ESCAPED = 1
+EV_LOST = 2
+MAX_SEGMENTS = 64
+"""Ballistic beam segments followed (reflections inside the medium); beyond them the beam's weight is < R^63."""
+MIN_BEAM_WEIGHT = 1e-12
+
+
+@njit(**JIT)
+def _fly(ki, p, d, region, mu_t, state, max_streak):
+    """Move a photon to its next collision in the medium, or out of the outer surface.
+
+    Returns (event, region, face): EV_COLLISION (p is the collision point), EV_ESCAPED through ``face`` (d is the
+    refracted direction outside), or EV_LOST (travelling parallel to an infinite slab, or trapped by TIR).
+    """
+    streak = 0
+    while True:
+        if region == REGION_MEDIUM:
+            t_b, axis = _exit_distance(p, d, ki.inner_lo, ki.inner_hi)
+            s = -math.log(next_uniform(state)) / mu_t if mu_t > 0.0 else math.inf
+            if s < t_b:
+                for a in range(3):
+                    p[a] += s * d[a]
+                return EV_COLLISION, region, -1
+            if axis < 0 or t_b == math.inf:
+                return EV_LOST, region, -1
+            face = _move_to_exit_plane(p, d, t_b, axis, ki.inner_lo, ki.inner_hi)
+            n2 = ki.n_wall if ki.has_walls else ki.n_out[face]
+            crossed = _interface(d, axis, ki.n_medium, n2, state)
+            if crossed and not ki.has_walls:
+                return EV_ESCAPED, region, face
+            if crossed:
+                region = REGION_WALL
+        else:
+            t_out, a_out = _exit_distance(p, d, ki.outer_lo, ki.outer_hi)
+            t_in, a_in = _entry_distance(p, d, ki.inner_lo, ki.inner_hi)
+            if t_in < t_out:
+                for a in range(3):
+                    p[a] += t_in * d[a]
+                p[a_in] = ki.inner_lo[a_in] if d[a_in] > 0.0 else ki.inner_hi[a_in]
+                if _interface(d, a_in, ki.n_wall, ki.n_medium, state):
+                    region = REGION_MEDIUM
+            else:
+                if a_out < 0 or t_out == math.inf:
+                    return EV_LOST, region, -1
+                face = _move_to_exit_plane(p, d, t_out, a_out, ki.outer_lo, ki.outer_hi)
+                if _interface(d, a_out, ki.n_wall, ki.n_out[face], state):
+                    return EV_ESCAPED, region, face
+        streak += 1
+        if streak > max_streak:
+            return EV_LOST, region, -1
+
+
+@njit(**JIT)
+def _launch_beam(ki, p, d, state):
+    """Start a source photon on the entry face (disk offset for a beam) and refract it in; returns its region or -1."""
+    entry_axis = ki.entry_face >> 1
+    for a in range(3):
+        p[a] = ki.src_pos[a]
+        d[a] = ki.src_dir[a]
+    if ki.src_radius > 0.0:
+        da, db = sample_disk(next_uniform(state), next_uniform(state), ki.src_radius)
+        for a in range(3):
+            p[a] += da * ki.src_u[a] + db * ki.src_v[a]
+        t = (ki.src_pos[entry_axis] - p[entry_axis]) / d[entry_axis]
+        for a in range(3):
+            p[a] += t * d[a]
+        p[entry_axis] = ki.src_pos[entry_axis]
+    n_next = ki.n_wall if ki.has_walls else ki.n_medium
+    if not _interface(d, entry_axis, ki.n_out[ki.entry_face], n_next, state):
+        return -1
+    return REGION_WALL if ki.has_walls else REGION_MEDIUM
+
+
+@njit(**JIT)
+def _sample_beam(ki, mu_t_x, state, seg_p, seg_d, seg_len, seg_w):
+    """Sample the ballistic polyline of one source photon inside the medium (Fresnel sampled at every face).
+
+    Fills segment start points, directions, lengths and the ballistic survival weight at each start
+    (exp(-mu_t * path in the medium so far)); returns the number of segments.
+    """
+    p = np.empty(3)
+    d = np.empty(3)
+    region = _launch_beam(ki, p, d, state)
+    if region < 0:
+        return 0
+    n = 0
+    w = 1.0
+    streak = 0
+    while n < MAX_SEGMENTS and w > MIN_BEAM_WEIGHT:
+        if region == REGION_MEDIUM:
+            t_b, axis = _exit_distance(p, d, ki.inner_lo, ki.inner_hi)
+            if axis < 0 or t_b == math.inf:
+                break
+            for a in range(3):
+                seg_p[n, a] = p[a]
+                seg_d[n, a] = d[a]
+            seg_len[n] = t_b
+            seg_w[n] = w
+            n += 1
+            w *= math.exp(-mu_t_x * t_b)
+            face = _move_to_exit_plane(p, d, t_b, axis, ki.inner_lo, ki.inner_hi)
+            n2 = ki.n_wall if ki.has_walls else ki.n_out[face]
+            crossed = _interface(d, axis, ki.n_medium, n2, state)
+            if crossed and not ki.has_walls:
+                break
+            if crossed:
+                region = REGION_WALL
+        else:
+            t_out, a_out = _exit_distance(p, d, ki.outer_lo, ki.outer_hi)
+            t_in, a_in = _entry_distance(p, d, ki.inner_lo, ki.inner_hi)
+            if t_in < t_out:
+                for a in range(3):
+                    p[a] += t_in * d[a]
+                p[a_in] = ki.inner_lo[a_in] if d[a_in] > 0.0 else ki.inner_hi[a_in]
+                if _interface(d, a_in, ki.n_wall, ki.n_medium, state):
+                    region = REGION_MEDIUM
+            else:
+                if a_out < 0 or t_out == math.inf:
+                    break
+                face = _move_to_exit_plane(p, d, t_out, a_out, ki.outer_lo, ki.outer_hi)
+                if _interface(d, a_out, ki.n_wall, ki.n_out[face], state):
+                    break
+        streak += 1
+        if streak > ki.max_interface_streak:
+            break
+    return n
+
+
+@njit(**JIT)
+def _beam_nee(x, w_out, use_phase, mu_t_x, mu_s_x, g_x, seg_p, seg_d, seg_len, seg_w, n_seg, state):
+    """Single-scattered excitation at ``x``: one sample of the integral over the beam's ballistic segments.
+
+    Returns the fluence (use_phase False) or the radiance scattered at x into direction ``w_out`` (use_phase
+    True: times the HG phase function per steradian at x) of light scattered once on the beam.
+    """
+    if n_seg == 0:
+        return 0.0
+    j = min(int(next_uniform(state) * n_seg), n_seg - 1)
+    sx = seg_p[j, 0]
+    sy = seg_p[j, 1]
+    sz = seg_p[j, 2]
+    dx = seg_d[j, 0]
+    dy = seg_d[j, 1]
+    dz = seg_d[j, 2]
+    t0 = (x[0] - sx) * dx + (x[1] - sy) * dy + (x[2] - sz) * dz
+    px = x[0] - (sx + t0 * dx)
+    py = x[1] - (sy + t0 * dy)
+    pz = x[2] - (sz + t0 * dz)
+    dperp = math.sqrt(px * px + py * py + pz * pz)
+    if dperp <= 0.0:
+        return 0.0
+    ta = math.atan2(-t0, dperp)
+    tb = math.atan2(seg_len[j] - t0, dperp)
+    theta = ta + next_uniform(state) * (tb - ta)
+    t = t0 + dperp * math.tan(theta)
+    if t < 0.0:
+        t = 0.0
+    elif t > seg_len[j]:
+        t = seg_len[j]
+    rx = x[0] - (sx + t * dx)
+    ry = x[1] - (sy + t * dy)
+    rz = x[2] - (sz + t * dz)
+    r2 = rx * rx + ry * ry + rz * rz
+    r = math.sqrt(r2)
+    # equiangular pdf of t: dperp / ((tb - ta) (dperp^2 + (t - t0)^2)) = dperp / ((tb - ta) r^2)
+    inv_pdf = (tb - ta) * r2 / dperp * n_seg
+    cos_scatter = (rx * dx + ry * dy + rz * dz) / r
+    value = (seg_w[j] * math.exp(-mu_t_x * (t + r)) * mu_s_x * hg_pdf_cos(g_x, cos_scatter) / (2.0 * math.pi)
+             / r2 * inv_pdf)
+    if use_phase:
+        cos_out = (rx * w_out[0] + ry * w_out[1] + rz * w_out[2]) / r
+        value *= hg_pdf_cos(g_x, cos_out) / (2.0 * math.pi)
+    return value
+
+
+@njit(**JIT)
+def _scattered_fluence(ki, x, wx, state, seg_p, seg_d, seg_len, seg_w, n_seg):
+    """Estimate of the fluence at x of excitation (wavelength index wx) that has scattered at least once."""
+    mu_t_x = ki.mu_t[wx]
+    p_s = ki.interact_cdf[wx, 0]
+    mu_s_x = mu_t_x * p_s
+    g_x = ki.g[wx]
+    if mu_s_x <= 0.0:
+        return 0.0
+    w_out = np.empty(3)
+    phi = _beam_nee(x, w_out, False, mu_t_x, mu_s_x, g_x, seg_p, seg_d, seg_len, seg_w, n_seg, state)
+    # higher orders: radiance arriving at x from a uniformly sampled direction, by a walk at lambda_x
+    p = x.copy()
+    d = np.empty(3)
+    d[0], d[1], d[2] = sample_isotropic(next_uniform(state), next_uniform(state))
+    region = REGION_MEDIUM
+    radiance = 0.0
+    for _ in range(ki.max_interactions):
+        ev, region, _face = _fly(ki, p, d, region, mu_t_x, state, ki.max_interface_streak)
+        if ev != EV_COLLISION:
+            break
+        for a in range(3):
+            w_out[a] = -d[a]
+        radiance += p_s * _beam_nee(p, w_out, True, mu_t_x, mu_s_x, g_x, seg_p, seg_d, seg_len, seg_w, n_seg,
+                                    state)
+        u = next_uniform(state)
+        if u >= p_s:
+            break
+        cos_t = sample_hg_cos(g_x, u / p_s)
+        cp, sp = _sample_azimuth(state)
+        d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
+    return phi + 4.0 * math.pi * radiance
+
+
+@njit(**JIT)
+def _launch_from_detector(ki, k, p, d, state, sin2_max):
+    """A point on detector k's aperture and an inward direction (cosine-distributed in its cone), refracted in."""
+    face = ki.det_face[k]
+    axis = face >> 1
+    sign = 1.0 if face & 1 else -1.0
+    a1 = (axis + 1) % 3
+    a2 = (axis + 2) % 3
+    if ki.det_r2[k] == math.inf:
+        p[a1] = ki.outer_lo[a1] + next_uniform(state) * (ki.outer_hi[a1] - ki.outer_lo[a1])
+        p[a2] = ki.outer_lo[a2] + next_uniform(state) * (ki.outer_hi[a2] - ki.outer_lo[a2])
+    else:
+        da, db = sample_disk(next_uniform(state), next_uniform(state), math.sqrt(ki.det_r2[k]))
+        p[a1] = ki.det_centre[k, a1] + da
+        p[a2] = ki.det_centre[k, a2] + db
+    p[axis] = ki.outer_hi[axis] if face & 1 else ki.outer_lo[axis]
+    sin2 = next_uniform(state) * sin2_max
+    cos_t = math.sqrt(1.0 - sin2)
+    sin_t = math.sqrt(sin2)
+    cp, sp = _sample_azimuth(state)
+    d[axis] = -sign * cos_t
+    d[a1] = sin_t * cp
+    d[a2] = sin_t * sp
+    n_next = ki.n_wall if ki.has_walls else ki.n_medium
+    if not _interface(d, axis, ki.n_out[face], n_next, state):
+        return -1
+    return REGION_WALL if ki.has_walls else REGION_MEDIUM
+
+
+@njit(**JIT)
+def _detected(ki, k, p, d, face):
+    """Whether a photon leaving through ``face`` at p with direction d is inside detector k's aperture and cone."""
+    if ki.det_face[k] != face:
+        return False
+    axis = face >> 1
+    r2 = 0.0
+    for a in range(3):
+        if a != axis:
+            r2 += (p[a] - ki.det_centre[k, a]) ** 2
+    return r2 <= ki.det_r2[k] and abs(d[axis]) >= ki.det_cos_min[k]
+
+
+@njit(**JIT)
+def _adjoint_chunk(ki, k, state, n_paths, emission_pdf, emission_cdf_mix, etendue_factor, out_sum, out_sq, work):
+    """Detector-side paths of detector k: scattered-excitation fluorescence per bin (sums of contributions)."""
+    nf = ki.quantum_yield.shape[0]
+    p = np.empty(3)
+    d = np.empty(3)
+    seg_p = np.empty((MAX_SEGMENTS, 3))
+    seg_d = np.empty((MAX_SEGMENTS, 3))
+    seg_len = np.empty(MAX_SEGMENTS)
+    seg_w = np.empty(MAX_SEGMENTS)
+    cos_c = ki.det_cos_min[k]
+    sin2_max = 1.0 - cos_c * cos_c
+    for _ in range(n_paths):
+        m = sample_cdf(emission_cdf_mix, next_uniform(state))
+        pdf_m = emission_pdf[m]
+        wx = ki.source_line if ki.source_line >= 0 else sample_cdf(ki.source_cdf, next_uniform(state))
+        mu_t_x = ki.mu_t[wx]
+        region = _launch_from_detector(ki, k, p, d, state, sin2_max)
+        if region < 0:
+            continue
+        n_seg = _sample_beam(ki, mu_t_x, state, seg_p, seg_d, seg_len, seg_w)
+        # emission density factor sum_i mu_a,i(lambda_x) QY_i f_i(m)
+        emit = 0.0
+        for i in range(nf):
+            mu_ai = mu_t_x * (ki.interact_cdf[wx, 2 + i] - ki.interact_cdf[wx, 1 + i])
+            f_im = ki.emission_cdf[i, m] - (ki.emission_cdf[i, m - 1] if m > 0 else 0.0)
+            emit += mu_ai * ki.quantum_yield[i] * f_im
+        if emit <= 0.0:
+            continue
+        mu_t_m = ki.mu_t[m]
+        p_s_m = ki.interact_cdf[m, 0]
+        g_m = ki.g[m]
+        score = 0.0
+        for _step in range(ki.max_interactions):
+            ev, region, _face = _fly(ki, p, d, region, mu_t_m, state, ki.max_interface_streak)
+            if ev != EV_COLLISION:
+                break
+            work[0] += 1
+            score += _scattered_fluence(ki, p, wx, state, seg_p, seg_d, seg_len, seg_w, n_seg) / mu_t_m
+            u = next_uniform(state)
+            if u >= p_s_m:
+                break
+            cos_t = sample_hg_cos(g_m, u / p_s_m)
+            cp, sp = _sample_azimuth(state)
+            d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
+        c = etendue_factor * emit * score / pdf_m
+        out_sum[m] += c
+        out_sq[m] += c * c
+
+
+@njit(**JIT)
+def _ballistic_chunk(ki, state, n_paths, out_sum, out_sq, work):
+    """Light-side paths: emission on the ballistic beam, continued at lambda_m; adds to every detector's bins."""
+    nf = ki.quantum_yield.shape[0]
+    nd = ki.det_face.shape[0]
+    p = np.empty(3)
+    d = np.empty(3)
+    seg_p = np.empty((MAX_SEGMENTS, 3))
+    seg_d = np.empty((MAX_SEGMENTS, 3))
+    seg_len = np.empty(MAX_SEGMENTS)
+    seg_w = np.empty(MAX_SEGMENTS)
+    prob = np.empty((MAX_SEGMENTS, max(nf, 1)))
+    for _ in range(n_paths):
+        wx = ki.source_line if ki.source_line >= 0 else sample_cdf(ki.source_cdf, next_uniform(state))
+        mu_t_x = ki.mu_t[wx]
+        n_seg = _sample_beam(ki, mu_t_x, state, seg_p, seg_d, seg_len, seg_w)
+        total = 0.0
+        for j in range(n_seg):
+            absorbed = seg_w[j] * -math.expm1(-mu_t_x * seg_len[j]) if mu_t_x > 0.0 else 0.0
+            for i in range(nf):
+                frac = ki.interact_cdf[wx, 2 + i] - ki.interact_cdf[wx, 1 + i]
+                prob[j, i] = absorbed * frac * ki.quantum_yield[i]
+                total += prob[j, i]
+        if total <= 0.0:
+            continue
+        # choose the segment and fluorophore in proportion to ballistic absorption x QY
+        u = next_uniform(state) * total
+        jj = 0
+        ii = 0
+        acc = 0.0
+        found = False
+        for j in range(n_seg):
+            for i in range(nf):
+                acc += prob[j, i]
+                if u < acc and not found:
+                    jj = j
+                    ii = i
+                    found = True
+        if not found:
+            jj = n_seg - 1
+            ii = nf - 1
+        # depth in the segment from the truncated exponential
+        big_l = seg_len[jj]
+        t = -math.log1p(next_uniform(state) * math.expm1(-mu_t_x * big_l)) / mu_t_x
+        for a in range(3):
+            p[a] = seg_p[jj, a] + t * seg_d[jj, a]
+        m = sample_cdf(ki.emission_cdf[ii], next_uniform(state))
+        d[0], d[1], d[2] = sample_isotropic(next_uniform(state), next_uniform(state))
+        mu_t_m = ki.mu_t[m]
+        p_s_m = ki.interact_cdf[m, 0]
+        g_m = ki.g[m]
+        region = REGION_MEDIUM
+        for _step in range(ki.max_interactions):
+            ev, region, face = _fly(ki, p, d, region, mu_t_m, state, ki.max_interface_streak)
+            if ev == EV_ESCAPED:
+                for k in range(nd):
+                    if _detected(ki, k, p, d, face):
+                        out_sum[k, m] += total
+                        out_sq[k, m] += total * total
+                break
+            if ev != EV_COLLISION:
+                break
+            work[1] += 1
+            u = next_uniform(state)
+            if u >= p_s_m:
+                break
+            cos_t = sample_hg_cos(g_m, u / p_s_m)
+            cp, sp = _sample_azimuth(state)
+            d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
+
+
+@njit(**JIT_PARALLEL)
+def run_path_chunks(ki, states, n_adjoint, n_ballistic, emission_pdf, emission_cdf_mix, etendue_factors):
+    """Run chunks of both path families; per chunk: (adjoint sums (nd, nb), squares, ballistic sums, squares, work)."""
+    n = states.shape[0]
+    nd = ki.det_face.shape[0]
+    nb = ki.source_cdf.shape[0]
+    adj_sum = np.zeros((n, nd, nb))
+    adj_sq = np.zeros((n, nd, nb))
+    bal_sum = np.zeros((n, nd, nb))
+    bal_sq = np.zeros((n, nd, nb))
+    work = np.zeros((n, 2), dtype=np.int64)
+    for c in prange(n):
+        state = states[c].copy()
+        for k in range(nd):
+            _adjoint_chunk(ki, k, state, n_adjoint[c], emission_pdf, emission_cdf_mix, etendue_factors[k],
+                           adj_sum[c, k], adj_sq[c, k], work[c])
+        _ballistic_chunk(ki, state, n_ballistic[c], bal_sum[c], bal_sq[c], work[c])
+    return adj_sum, adj_sq, bal_sum, bal_sq, work
