@@ -3,15 +3,16 @@
 See docs/estimators.md. The detected fluorescence of detector D in bin m splits by how the excitation reached the
 fluorophore:
 
-* scattered excitation (a smooth emission density): paths start at D at lambda_m (a point on the aperture, a
+* excitation scattered twice or more (a bounded emission density): paths start at D at lambda_m (a point on the aperture, a
   cosine-distributed direction inside the acceptance cone, Fresnel into the medium) and walk elastically; at every
   collision x the emission density there, sum_i mu_a,i(lambda_x) QY_i f_i(m) phi_scat(x), is scored (collision
-  estimator) with the detector's etendue factor E n_out^2 / (4 pi n_medium^2). phi_scat(x), the fluence of
-  excitation that has scattered at least once, is estimated by next-event estimation to the ballistic beam
-  (equiangular sampling along a sampled polyline of the beam: its Fresnel reflections included) plus a walk at
-  lambda_x continued from x with the same connection at every collision;
-* ballistic excitation (a line: no volume point can hit it): the emission point is sampled on the beam
-  (proportional to mu_a,i T(s)) and the emitted photon continues at lambda_m with the forward kernel's physics.
+  estimator) with the detector's etendue factor E n_out^2 / (4 pi n_medium^2). phi_scat(x) is estimated by a walk
+  at lambda_x continued from x, each of whose collisions is connected to the ballistic beam by next-event
+  estimation (equiangular sampling along a sampled polyline of the beam, its Fresnel reflections included);
+* ballistic excitation (a line: no volume point can hit it) and excitation scattered once (whose fluence grows as
+  1/d near a pencil beam): from the light side. The emission point is sampled on the beam (proportional to
+  mu_a,i T(s)), or the first scattering on the beam and the excitation photon's next collision; the emitted
+  photon continues at lambda_m with the forward kernel's physics.
 
 References
 ----------
@@ -215,7 +216,10 @@ def _beam_nee(x, w_out, use_phase, mu_t_x, mu_s_x, g_x, seg_p, seg_d, seg_len, s
 
 @njit(**JIT)
 def _scattered_fluence(ki, x, wx, state, seg_p, seg_d, seg_len, seg_w, n_seg):
-    """Estimate of the fluence at x of excitation (wavelength index wx) that has scattered at least once."""
+    """Estimate of the fluence at x of excitation (wavelength index wx) that has scattered at least twice.
+
+    (Light scattered once is sampled from the light side, where its 1/d density near a pencil beam is a density,
+    not a weight.)"""
     mu_t_x = ki.mu_t[wx]
     p_s = ki.interact_cdf[wx, 0]
     mu_s_x = mu_t_x * p_s
@@ -223,8 +227,8 @@ def _scattered_fluence(ki, x, wx, state, seg_p, seg_d, seg_len, seg_w, n_seg):
     if mu_s_x <= 0.0:
         return 0.0
     w_out = np.empty(3)
-    phi = _beam_nee(x, w_out, False, mu_t_x, mu_s_x, g_x, seg_p, seg_d, seg_len, seg_w, n_seg, state)
-    # higher orders: radiance arriving at x from a uniformly sampled direction, by a walk at lambda_x
+    # radiance arriving at x from a uniformly sampled direction, by a walk at lambda_x whose every collision is
+    # connected to the beam: light scattered on the beam, again at the collision, and then reaching x
     p = x.copy()
     d = np.empty(3)
     d[0], d[1], d[2] = sample_isotropic(next_uniform(state), next_uniform(state))
@@ -244,7 +248,7 @@ def _scattered_fluence(ki, x, wx, state, seg_p, seg_d, seg_len, seg_w, n_seg):
         cos_t = sample_hg_cos(g_x, u / p_s)
         cp, sp = _sample_azimuth(state)
         d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
-    return phi + 4.0 * math.pi * radiance
+    return 4.0 * math.pi * radiance
 
 
 @njit(**JIT)
@@ -340,10 +344,66 @@ def _adjoint_chunk(ki, k, state, n_paths, emission_pdf, emission_cdf_mix, etendu
 
 
 @njit(**JIT)
-def _ballistic_chunk(ki, state, n_paths, out_sum, out_sq, work):
-    """Light-side paths: emission on the ballistic beam, continued at lambda_m; adds to every detector's bins."""
-    nf = ki.quantum_yield.shape[0]
+def _emit_and_follow(ki, p, i, weight, state, out_sum, out_sq, work):
+    """Emission by fluorophore i at p (isotropic, bin from its emission), followed at lambda_m to the detectors."""
     nd = ki.det_face.shape[0]
+    d = np.empty(3)
+    m = sample_cdf(ki.emission_cdf[i], next_uniform(state))
+    d[0], d[1], d[2] = sample_isotropic(next_uniform(state), next_uniform(state))
+    mu_t_m = ki.mu_t[m]
+    p_s_m = ki.interact_cdf[m, 0]
+    g_m = ki.g[m]
+    region = REGION_MEDIUM
+    for _step in range(ki.max_interactions):
+        ev, region, face = _fly(ki, p, d, region, mu_t_m, state, ki.max_interface_streak)
+        if ev == EV_ESCAPED:
+            for k in range(nd):
+                if _detected(ki, k, p, d, face):
+                    out_sum[k, m] += weight
+                    out_sq[k, m] += weight * weight
+            return
+        if ev != EV_COLLISION:
+            return
+        work[1] += 1
+        u = next_uniform(state)
+        if u >= p_s_m:
+            return
+        cos_t = sample_hg_cos(g_m, u / p_s_m)
+        cp, sp = _sample_azimuth(state)
+        d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
+
+
+@njit(**JIT)
+def _pick(prob, n_seg, nf, total, u):
+    """Segment and fluorophore chosen in proportion to ``prob[j, i]`` (``total`` is their sum)."""
+    target = u * total
+    acc = 0.0
+    for j in range(n_seg):
+        for i in range(nf):
+            acc += prob[j, i]
+            if target < acc:
+                return j, i
+    return n_seg - 1, nf - 1
+
+
+@njit(**JIT)
+def _depth(mu, length, u):
+    """A depth in [0, length] with density proportional to exp(-mu s)."""
+    if mu * length < 1e-12:
+        return u * length
+    return -math.log1p(u * math.expm1(-mu * length)) / mu
+
+
+@njit(**JIT)
+def _ballistic_chunk(ki, state, n_paths, out_sum, out_sq, work):
+    """Light-side paths: emission excited by the ballistic beam, or by light scattered once on the beam.
+
+    Each path samples a beam polyline, then (i) an emission point on it in proportion to mu_a,i T(s) QY_i, and
+    (ii) a first scattering point on it in proportion to mu_s T(s), an HG direction, and the excitation photon's
+    next collision x, where fluorophore i absorbs with probability mu_a,i / mu_t (expected value) and emits.
+    Both emissions are followed at lambda_m to the detectors.
+    """
+    nf = ki.quantum_yield.shape[0]
     p = np.empty(3)
     d = np.empty(3)
     seg_p = np.empty((MAX_SEGMENTS, 3))
@@ -354,60 +414,50 @@ def _ballistic_chunk(ki, state, n_paths, out_sum, out_sq, work):
     for _ in range(n_paths):
         wx = ki.source_line if ki.source_line >= 0 else sample_cdf(ki.source_cdf, next_uniform(state))
         mu_t_x = ki.mu_t[wx]
+        p_s_x = ki.interact_cdf[wx, 0]
         n_seg = _sample_beam(ki, mu_t_x, state, seg_p, seg_d, seg_len, seg_w)
-        total = 0.0
-        for j in range(n_seg):
-            absorbed = seg_w[j] * -math.expm1(-mu_t_x * seg_len[j]) if mu_t_x > 0.0 else 0.0
-            for i in range(nf):
-                frac = ki.interact_cdf[wx, 2 + i] - ki.interact_cdf[wx, 1 + i]
-                prob[j, i] = absorbed * frac * ki.quantum_yield[i]
-                total += prob[j, i]
-        if total <= 0.0:
+        if n_seg == 0 or mu_t_x <= 0.0:
             continue
-        # choose the segment and fluorophore in proportion to ballistic absorption x QY
-        u = next_uniform(state) * total
-        jj = 0
-        ii = 0
-        acc = 0.0
-        found = False
+        # (i) ballistic excitation
+        total = 0.0
+        scatter_total = 0.0
         for j in range(n_seg):
+            interacting = seg_w[j] * -math.expm1(-mu_t_x * seg_len[j])
+            scatter_total += interacting * p_s_x
             for i in range(nf):
-                acc += prob[j, i]
-                if u < acc and not found:
-                    jj = j
-                    ii = i
-                    found = True
-        if not found:
-            jj = n_seg - 1
-            ii = nf - 1
-        # depth in the segment from the truncated exponential
-        big_l = seg_len[jj]
-        t = -math.log1p(next_uniform(state) * math.expm1(-mu_t_x * big_l)) / mu_t_x
+                prob[j, i] = interacting * (ki.interact_cdf[wx, 2 + i] - ki.interact_cdf[wx, 1 + i]) * \
+                    ki.quantum_yield[i]
+                total += prob[j, i]
+        if total > 0.0:
+            jj, ii = _pick(prob, n_seg, nf, total, next_uniform(state))
+            t = _depth(mu_t_x, seg_len[jj], next_uniform(state))
+            for a in range(3):
+                p[a] = seg_p[jj, a] + t * seg_d[jj, a]
+            _emit_and_follow(ki, p, ii, total, state, out_sum, out_sq, work)
+        # (ii) excitation scattered once on the beam
+        if scatter_total <= 0.0:
+            continue
+        for j in range(n_seg):
+            prob[j, 0] = seg_w[j] * -math.expm1(-mu_t_x * seg_len[j]) * p_s_x
+        jj, _i = _pick(prob, n_seg, 1, scatter_total, next_uniform(state))
+        t = _depth(mu_t_x, seg_len[jj], next_uniform(state))
         for a in range(3):
             p[a] = seg_p[jj, a] + t * seg_d[jj, a]
-        m = sample_cdf(ki.emission_cdf[ii], next_uniform(state))
-        d[0], d[1], d[2] = sample_isotropic(next_uniform(state), next_uniform(state))
-        mu_t_m = ki.mu_t[m]
-        p_s_m = ki.interact_cdf[m, 0]
-        g_m = ki.g[m]
-        region = REGION_MEDIUM
-        for _step in range(ki.max_interactions):
-            ev, region, face = _fly(ki, p, d, region, mu_t_m, state, ki.max_interface_streak)
-            if ev == EV_ESCAPED:
-                for k in range(nd):
-                    if _detected(ki, k, p, d, face):
-                        out_sum[k, m] += total
-                        out_sq[k, m] += total * total
-                break
-            if ev != EV_COLLISION:
-                break
-            work[1] += 1
-            u = next_uniform(state)
-            if u >= p_s_m:
-                break
-            cos_t = sample_hg_cos(g_m, u / p_s_m)
-            cp, sp = _sample_azimuth(state)
-            d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
+            d[a] = seg_d[jj, a]
+        cos_t = sample_hg_cos(ki.g[wx], next_uniform(state))
+        cp, sp = _sample_azimuth(state)
+        d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
+        ev, _region, _face = _fly(ki, p, d, REGION_MEDIUM, mu_t_x, state, ki.max_interface_streak)
+        if ev != EV_COLLISION:
+            continue
+        emit = 0.0
+        for i in range(nf):
+            prob[0, i] = (ki.interact_cdf[wx, 2 + i] - ki.interact_cdf[wx, 1 + i]) * ki.quantum_yield[i]
+            emit += prob[0, i]
+        if emit <= 0.0:
+            continue
+        _j, ii = _pick(prob, 1, nf, emit, next_uniform(state))
+        _emit_and_follow(ki, p, ii, scatter_total * emit, state, out_sum, out_sq, work)
 
 
 @njit(**JIT_PARALLEL)
