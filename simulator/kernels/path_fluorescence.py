@@ -38,12 +38,89 @@ from .transport import (
     _sample_azimuth,
 )
 
+STEP_REFLECTED = 0
+STEP_CROSSED = 1
+STEP_ESCAPED = 2
+STEP_LOST = 3
+
+# These steps repeat the forward kernel's inline code (simulator/kernels/transport.py). The forward kernel does not
+# call them: as calls they cost it 25% on the MCML slab (5.7e6 -> 4.4e6 photons/s measured); they take arrays and
+# scalars, not the KernelInputs tuple, whose ~30 arrays would each get a reference-count update per call (2.5e6).
+
+
+@njit(**JIT)
+def launch_source_photon(p, d, state, src_pos, src_dir, src_radius, src_u, src_v, entry_face, n_out, n_inside):
+    """Start a source photon on the entry face (a uniform disk offset for a beam) and cross the entry surface.
+
+    ``n_inside`` is the index just inside the entry surface (the wall's, or the medium's without walls). Returns
+    whether the photon crossed; when it did not, p is on the entry face and d the reflected direction.
+    """
+    entry_axis = entry_face >> 1
+    for a in range(3):
+        p[a] = src_pos[a]
+        d[a] = src_dir[a]
+    if src_radius > 0.0:
+        da, db = sample_disk(next_uniform(state), next_uniform(state), src_radius)
+        for a in range(3):
+            p[a] += da * src_u[a] + db * src_v[a]
+        # slide the point along the beam onto the entry face's outer plane
+        t = (src_pos[entry_axis] - p[entry_axis]) / d[entry_axis]
+        for a in range(3):
+            p[a] += t * d[a]
+        p[entry_axis] = src_pos[entry_axis]
+    return _interface(d, entry_axis, n_out[entry_face], n_inside, state)
+
+
+@njit(**JIT)
+def leave_medium(p, d, t_b, axis, state, inner_lo, inner_hi, n_medium, n_beyond_or_walls, has_walls, n_out):
+    """Move to the medium's boundary (distance t_b, plane normal ``axis``) and reflect or cross there.
+
+    ``n_beyond_or_walls`` is the wall's index (used when ``has_walls``). Returns (STEP_REFLECTED | STEP_CROSSED
+    into the glass | STEP_ESCAPED into the ambient, face).
+    """
+    face = _move_to_exit_plane(p, d, t_b, axis, inner_lo, inner_hi)
+    n2 = n_beyond_or_walls if has_walls else n_out[face]
+    if not _interface(d, axis, n_medium, n2, state):
+        return STEP_REFLECTED, face
+    return (STEP_CROSSED if has_walls else STEP_ESCAPED), face
+
+
+@njit(**JIT)
+def glass_step(p, d, state, inner_lo, inner_hi, outer_lo, outer_hi, n_wall, n_medium, n_out):
+    """One straight flight in the glass to the next surface, and the reflection or crossing there.
+
+    Returns (STEP_REFLECTED | STEP_CROSSED into the medium | STEP_ESCAPED through ``face`` | STEP_LOST, face).
+    """
+    t_out, a_out = _exit_distance(p, d, outer_lo, outer_hi)
+    t_in, a_in = _entry_distance(p, d, inner_lo, inner_hi)
+    if t_in < t_out:
+        for a in range(3):
+            p[a] += t_in * d[a]
+        p[a_in] = inner_lo[a_in] if d[a_in] > 0.0 else inner_hi[a_in]
+        if _interface(d, a_in, n_wall, n_medium, state):
+            return STEP_CROSSED, -1
+        return STEP_REFLECTED, -1
+    if a_out < 0 or t_out == math.inf:
+        return STEP_LOST, -1
+    face = _move_to_exit_plane(p, d, t_out, a_out, outer_lo, outer_hi)
+    if _interface(d, a_out, n_wall, n_out[face], state):
+        return STEP_ESCAPED, face
+    return STEP_REFLECTED, face
+
+
 EV_COLLISION = 0
 EV_ESCAPED = 1
 EV_LOST = 2
 MAX_SEGMENTS = 64
 """Ballistic beam segments followed (reflections inside the medium); beyond them the beam's weight is < R^63."""
 MIN_BEAM_WEIGHT = 1e-12
+
+
+@njit(**JIT)
+def _glass(ki, p, d, state):
+    """:func:`~simulator.kernels.transport.glass_step` with the scene's geometry."""
+    return glass_step(p, d, state, ki.inner_lo, ki.inner_hi, ki.outer_lo, ki.outer_hi, ki.n_wall, ki.n_medium,
+                      ki.n_out)
 
 
 @njit(**JIT)
@@ -64,52 +141,23 @@ def _fly(ki, p, d, region, mu_t, state, max_streak):
                 return EV_COLLISION, region, -1
             if axis < 0 or t_b == math.inf:
                 return EV_LOST, region, -1
-            face = _move_to_exit_plane(p, d, t_b, axis, ki.inner_lo, ki.inner_hi)
-            n2 = ki.n_wall if ki.has_walls else ki.n_out[face]
-            crossed = _interface(d, axis, ki.n_medium, n2, state)
-            if crossed and not ki.has_walls:
+            step, face = leave_medium(p, d, t_b, axis, state, ki.inner_lo, ki.inner_hi, ki.n_medium, ki.n_wall,
+                                      ki.has_walls, ki.n_out)
+            if step == STEP_ESCAPED:
                 return EV_ESCAPED, region, face
-            if crossed:
+            if step == STEP_CROSSED:
                 region = REGION_WALL
         else:
-            t_out, a_out = _exit_distance(p, d, ki.outer_lo, ki.outer_hi)
-            t_in, a_in = _entry_distance(p, d, ki.inner_lo, ki.inner_hi)
-            if t_in < t_out:
-                for a in range(3):
-                    p[a] += t_in * d[a]
-                p[a_in] = ki.inner_lo[a_in] if d[a_in] > 0.0 else ki.inner_hi[a_in]
-                if _interface(d, a_in, ki.n_wall, ki.n_medium, state):
-                    region = REGION_MEDIUM
-            else:
-                if a_out < 0 or t_out == math.inf:
-                    return EV_LOST, region, -1
-                face = _move_to_exit_plane(p, d, t_out, a_out, ki.outer_lo, ki.outer_hi)
-                if _interface(d, a_out, ki.n_wall, ki.n_out[face], state):
-                    return EV_ESCAPED, region, face
+            step, face = _glass(ki, p, d, state)
+            if step == STEP_LOST:
+                return EV_LOST, region, -1
+            if step == STEP_ESCAPED:
+                return EV_ESCAPED, region, face
+            if step == STEP_CROSSED:
+                region = REGION_MEDIUM
         streak += 1
         if streak > max_streak:
             return EV_LOST, region, -1
-
-
-@njit(**JIT)
-def _launch_beam(ki, p, d, state):
-    """Start a source photon on the entry face (disk offset for a beam) and refract it in; returns its region or -1."""
-    entry_axis = ki.entry_face >> 1
-    for a in range(3):
-        p[a] = ki.src_pos[a]
-        d[a] = ki.src_dir[a]
-    if ki.src_radius > 0.0:
-        da, db = sample_disk(next_uniform(state), next_uniform(state), ki.src_radius)
-        for a in range(3):
-            p[a] += da * ki.src_u[a] + db * ki.src_v[a]
-        t = (ki.src_pos[entry_axis] - p[entry_axis]) / d[entry_axis]
-        for a in range(3):
-            p[a] += t * d[a]
-        p[entry_axis] = ki.src_pos[entry_axis]
-    n_next = ki.n_wall if ki.has_walls else ki.n_medium
-    if not _interface(d, entry_axis, ki.n_out[ki.entry_face], n_next, state):
-        return -1
-    return REGION_WALL if ki.has_walls else REGION_MEDIUM
 
 
 @njit(**JIT)
@@ -121,9 +169,11 @@ def _sample_beam(ki, mu_t_x, state, seg_p, seg_d, seg_len, seg_w):
     """
     p = np.empty(3)
     d = np.empty(3)
-    region = _launch_beam(ki, p, d, state)
-    if region < 0:
+    n_inside = ki.n_wall if ki.has_walls else ki.n_medium
+    if not launch_source_photon(p, d, state, ki.src_pos, ki.src_dir, ki.src_radius, ki.src_u, ki.src_v,
+                                ki.entry_face, ki.n_out, n_inside):
         return 0
+    region = REGION_WALL if ki.has_walls else REGION_MEDIUM
     n = 0
     w = 1.0
     streak = 0
@@ -139,28 +189,18 @@ def _sample_beam(ki, mu_t_x, state, seg_p, seg_d, seg_len, seg_w):
             seg_w[n] = w
             n += 1
             w *= math.exp(-mu_t_x * t_b)
-            face = _move_to_exit_plane(p, d, t_b, axis, ki.inner_lo, ki.inner_hi)
-            n2 = ki.n_wall if ki.has_walls else ki.n_out[face]
-            crossed = _interface(d, axis, ki.n_medium, n2, state)
-            if crossed and not ki.has_walls:
+            step, _face = leave_medium(p, d, t_b, axis, state, ki.inner_lo, ki.inner_hi, ki.n_medium, ki.n_wall,
+                                       ki.has_walls, ki.n_out)
+            if step == STEP_ESCAPED:
                 break
-            if crossed:
+            if step == STEP_CROSSED:
                 region = REGION_WALL
         else:
-            t_out, a_out = _exit_distance(p, d, ki.outer_lo, ki.outer_hi)
-            t_in, a_in = _entry_distance(p, d, ki.inner_lo, ki.inner_hi)
-            if t_in < t_out:
-                for a in range(3):
-                    p[a] += t_in * d[a]
-                p[a_in] = ki.inner_lo[a_in] if d[a_in] > 0.0 else ki.inner_hi[a_in]
-                if _interface(d, a_in, ki.n_wall, ki.n_medium, state):
-                    region = REGION_MEDIUM
-            else:
-                if a_out < 0 or t_out == math.inf:
-                    break
-                face = _move_to_exit_plane(p, d, t_out, a_out, ki.outer_lo, ki.outer_hi)
-                if _interface(d, a_out, ki.n_wall, ki.n_out[face], state):
-                    break
+            step, _face = _glass(ki, p, d, state)
+            if step == STEP_LOST or step == STEP_ESCAPED:
+                break
+            if step == STEP_CROSSED:
+                region = REGION_MEDIUM
         streak += 1
         if streak > ki.max_interface_streak:
             break
