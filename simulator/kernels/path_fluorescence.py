@@ -117,6 +117,22 @@ MIN_BEAM_WEIGHT = 1e-12
 
 
 @njit(**JIT)
+def _scatter(d, p_scatter, g, state):
+    """An analog collision: scatter (HG, direction d turned in place) with probability p_scatter, else absorbed.
+
+    Returns whether the photon scattered; the uniform that decides is reused for the HG angle (u / p_scatter is
+    uniform given u < p_scatter), as in the forward kernel.
+    """
+    u = next_uniform(state)
+    if u >= p_scatter:
+        return False
+    cos_t = sample_hg_cos(g, u / p_scatter)
+    cp, sp = _sample_azimuth(state)
+    d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
+    return True
+
+
+@njit(**JIT)
 def _glass(ki, p, d, state):
     """:func:`~simulator.kernels.transport.glass_step` with the scene's geometry."""
     return glass_step(p, d, state, ki.inner_lo, ki.inner_hi, ki.outer_lo, ki.outer_hi, ki.n_wall, ki.n_medium,
@@ -282,12 +298,8 @@ def _scattered_fluence(ki, x, wx, state, seg_p, seg_d, seg_len, seg_w, n_seg):
             w_out[a] = -d[a]
         radiance += p_s * _beam_nee(p, w_out, True, mu_t_x, mu_s_x, g_x, seg_p, seg_d, seg_len, seg_w, n_seg,
                                     state)
-        u = next_uniform(state)
-        if u >= p_s:
+        if not _scatter(d, p_s, g_x, state):
             break
-        cos_t = sample_hg_cos(g_x, u / p_s)
-        cp, sp = _sample_azimuth(state)
-        d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
     return 4.0 * math.pi * radiance
 
 
@@ -372,12 +384,8 @@ def _adjoint_chunk(ki, k, state, n_paths, emission_pdf, emission_cdf_mix, etendu
                 break
             work[0] += 1
             score += _scattered_fluence(ki, p, wx, state, seg_p, seg_d, seg_len, seg_w, n_seg) / mu_t_m
-            u = next_uniform(state)
-            if u >= p_s_m:
+            if not _scatter(d, p_s_m, g_m, state):
                 break
-            cos_t = sample_hg_cos(g_m, u / p_s_m)
-            cp, sp = _sample_azimuth(state)
-            d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
         c = etendue_factor * emit * score / pdf_m
         out_sum[m] += c
         out_sq[m] += c * c
@@ -405,12 +413,8 @@ def _emit_and_follow(ki, p, i, weight, state, out_sum, out_sq, work):
         if ev != EV_COLLISION:
             return
         work[1] += 1
-        u = next_uniform(state)
-        if u >= p_s_m:
+        if not _scatter(d, p_s_m, g_m, state):
             return
-        cos_t = sample_hg_cos(g_m, u / p_s_m)
-        cp, sp = _sample_azimuth(state)
-        d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
 
 
 @njit(**JIT)
