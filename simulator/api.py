@@ -14,6 +14,7 @@ import numpy as np
 
 from .checks import run_checks
 from .estimators.forward import Progress, run_forward
+from .estimators.path_fluorescence import run_path_fluorescence
 from .lower import lower_scene
 from .result import (
     Provenance,
@@ -21,6 +22,7 @@ from .result import (
     detector_spectra,
     fluorophore_tallies,
     ledgers,
+    path_detector_spectra,
     work_per_photon,
 )
 from .scene import Scene
@@ -51,7 +53,7 @@ def scene_sha256(scene: Scene) -> str:
     return hashlib.sha256(canonical.encode()).hexdigest()
 
 
-def _warnings(scene: Scene, tally) -> list[str]:
+def _warnings_spectra(scene: Scene) -> list[str]:
     out = []
     used = scene.used_wavelengths_nm()
     lo, hi = float(used.min()), float(used.max())
@@ -71,6 +73,11 @@ def _warnings(scene: Scene, tally) -> list[str]:
                 f"{r['field']}: '{r['id']}' {r['role']} ({r['variant']}) is measured over {lo_r:g}-{hi_r:g} nm; "
                 f"taken as 0 at {outside.size} used wavelengths ({outside.min():g}-{outside.max():g} nm)"
             )
+    return out
+
+
+def _warnings(scene: Scene, tally) -> list[str]:
+    out = _warnings_spectra(scene)
     trunc = int(tally.fates[6])
     if trunc:
         out.append(
@@ -81,9 +88,49 @@ def _warnings(scene: Scene, tally) -> list[str]:
     return out
 
 
+def _provenance(scene: Scene, photons: int, chunks: int, threads: int) -> Provenance:
+    return Provenance(
+        seed=scene.seed,
+        photons=photons,
+        chunks=chunks,
+        chunk_photons=scene.chunk_photons,
+        estimator=scene.estimator,
+        version=package_version(),
+        numba_version=numba.__version__,
+        numpy_version=np.__version__,
+        scene_sha256=scene_sha256(scene),
+        threads=threads,
+        records=scene.records_used,
+    )
+
+
+PATH_NOTE = ("estimator 'path_fluorescence' estimates the detected single-event fluorescence only: photons_per_nm "
+             "is the fluorescence (elastic light is not estimated), and the ledgers and fluorophore tallies are "
+             "empty; run estimator 'forward' for them")
+
+
+def _simulate_path(scene: Scene, ki, n_threads: int, progress: Progress | None, t0: float) -> SimulationResult:
+    tally = run_path_fluorescence(scene, ki, photons=scene.photons, seed=scene.seed,
+                                  chunk_photons=scene.chunk_photons, threads=n_threads, progress=progress)
+    mean, var, total_var = tally.mean_and_variance()
+    paths = tally.adjoint_paths * ki.det_face.shape[0] + tally.light_paths
+    return SimulationResult(
+        ledger={}, ledger_stderr={}, energy_ledger={}, energy_ledger_stderr={},
+        detectors=path_detector_spectra(mean, var, total_var, [d.name for d in scene.detectors],
+                                        scene.spectral_grid.centres_nm, scene.spectral_grid.step_nm),
+        fluorophores={},
+        work={"detector_side_paths_per_detector": float(tally.adjoint_paths),
+              "light_side_paths": float(tally.light_paths),
+              "collisions_per_path": float(tally.work.sum() / max(paths, 1))},
+        warnings=[*_warnings_spectra(scene), PATH_NOTE],
+        provenance=_provenance(scene, paths, tally.chunks, n_threads),
+        elapsed_s=time.perf_counter() - t0,
+    )
+
+
 def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, seed: int | None = None,
              threads: int | None = None, progress: Progress | None = None) -> SimulationResult:
-    """Simulate a scene with the forward photon-tracing estimator.
+    """Simulate a scene with its estimator (``scene.estimator``: forward photon tracing by default).
 
     Parameters
     ----------
@@ -115,6 +162,10 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
     n_threads = previous if threads is None else int(threads)
     numba.set_num_threads(n_threads)
     try:
+        if scene.estimator == "path_fluorescence":
+            result = _simulate_path(scene, ki, n_threads, progress, t0)
+            result.checks = run_checks(scene, result, ki)
+            return result
         tally = run_forward(ki, photons=scene.photons, seed=scene.seed, chunk_photons=scene.chunk_photons,
                             threads=n_threads, progress=progress)
     finally:
@@ -131,19 +182,7 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
         fluorophores=fluorophore_tallies(tally, [f.name for f in scene.medium.fluorophores]),
         work=work_per_photon(tally),
         warnings=_warnings(scene, tally),
-        provenance=Provenance(
-            seed=scene.seed,
-            photons=tally.photons,
-            chunks=tally.chunks,
-            chunk_photons=scene.chunk_photons,
-            estimator=scene.estimator,
-            version=package_version(),
-            numba_version=numba.__version__,
-            numpy_version=np.__version__,
-            scene_sha256=scene_sha256(scene),
-            threads=n_threads,
-            records=scene.records_used,
-        ),
+        provenance=_provenance(scene, tally.photons, tally.chunks, n_threads),
         elapsed_s=time.perf_counter() - t0,
     )
     result.checks = run_checks(scene, result, ki)

@@ -100,16 +100,14 @@ def _excitation_depth_cm(mu: float, length: float) -> float:
 
 
 def energy_checks(scene, result, ki) -> list[Check]:
-    """Ledger closure, detected energy, Stokes loss and quantum-yield checks."""
+    """Ledger closure, detected energy, Stokes loss and quantum-yield checks.
+
+    A path-fluorescence result has no ledgers or fluorophore tallies (that estimator does not follow the light's
+    fate), so only its detected-energy checks apply."""
     out = []
-    keys = [k for k in result.ledger if k != "fluorescence_escaped"]
-    s = sum(result.ledger[k] for k in keys)
-    out.append(Check(name="photon ledger closes", passed=abs(s - 1) <= LEDGER_TOLERANCE, value=s, stderr=0.0,
-                     threshold=f"|sum - 1| <= {LEDGER_TOLERANCE:g}"))
-    keys = [k for k in result.energy_ledger if k != "fluorescence_escaped"]
-    s = sum(result.energy_ledger[k] for k in keys)
-    out.append(Check(name="energy ledger closes", passed=abs(s - 1) <= LEDGER_TOLERANCE, value=s, stderr=0.0,
-                     threshold=f"|sum - 1| <= {LEDGER_TOLERANCE:g}"))
+    forward = bool(result.ledger)
+    if forward:
+        out += _ledger_checks(result)
     # mean launched photon energy in units of hc / 1 nm
     if ki.source_line >= 0:
         e0 = ki.inv_wavelength[ki.source_line]
@@ -130,10 +128,14 @@ def energy_checks(scene, result, ki) -> list[Check]:
             energy = total_pn * inv * step / e0
             per_photon = inv / e0
         err = np.sqrt(((np.asarray(det.photons_per_nm_stderr) * step * per_photon) ** 2).sum())
+        if not forward:  # the band total's own error (paths add to several bins)
+            err = det.total_stderr * float(np.max(per_photon))
         total = float(energy.sum())
         out.append(Check(name=f"detector '{name}': detected energy <= emitted energy", passed=total <= 1 + N_SIGMA * err,
                          value=total, stderr=float(err), threshold=f"<= 1 + {N_SIGMA:g} sigma (fraction of the energy "
                                                                    "the light emitted)"))
+    if not forward:
+        return out
     sl, sl_se = result.energy_ledger["stokes_loss"], result.energy_ledger_stderr["stokes_loss"]
     out.append(Check(name="Stokes loss is non-negative", passed=sl >= -N_SIGMA * sl_se, value=sl, stderr=sl_se,
                      threshold=f">= -{N_SIGMA:g} sigma"))
@@ -144,6 +146,19 @@ def energy_checks(scene, result, ki) -> list[Check]:
         out.append(Check(name=f"fluorophore '{f.name}': emitted <= quantum yield x absorbed",
                          passed=excess <= N_SIGMA * err, value=excess, stderr=err,
                          threshold=f"emitted - QY * absorbed <= {N_SIGMA:g} sigma"))
+    return out
+
+
+def _ledger_checks(result) -> list[Check]:
+    out = []
+    keys = [k for k in result.ledger if k != "fluorescence_escaped"]
+    s = sum(result.ledger[k] for k in keys)
+    out.append(Check(name="photon ledger closes", passed=abs(s - 1) <= LEDGER_TOLERANCE, value=s, stderr=0.0,
+                     threshold=f"|sum - 1| <= {LEDGER_TOLERANCE:g}"))
+    keys = [k for k in result.energy_ledger if k != "fluorescence_escaped"]
+    s = sum(result.energy_ledger[k] for k in keys)
+    out.append(Check(name="energy ledger closes", passed=abs(s - 1) <= LEDGER_TOLERANCE, value=s, stderr=0.0,
+                     threshold=f"|sum - 1| <= {LEDGER_TOLERANCE:g}"))
     return out
 
 
@@ -178,23 +193,47 @@ def spectral_checks(scene, result, ki, rng_seed: int) -> tuple[list[SpectralAgre
     mu_a = (ki.mu_t * (1.0 - ki.interact_cdf[:, 0]))[: wl.size]
     rng = np.random.default_rng(rng_seed)
     excitation_index = ki.source_line if ki.source_line >= 0 else int(np.searchsorted(ki.source_cdf, 0.5))
+    forward = result.provenance.estimator == "forward"
     for det in scene.detectors:
         spd = result.detectors[det.name]
         for i, f in enumerate(fls):
-            per_nm = spd.fluorescence_by_fluorophore.get(f.name) if len(fls) > 1 else spd.fluorescence_photons_per_nm
-            counts = np.rint(np.asarray(per_nm) * n * step)
-            total = int(counts.sum())
+            if forward:
+                per_nm = (spd.fluorescence_by_fluorophore.get(f.name) if len(fls) > 1
+                          else spd.fluorescence_photons_per_nm)
+                counts = np.rint(np.asarray(per_nm) * n * step)
+                total = int(counts.sum())
+                def replicate(counts=counts):
+                    return rng.poisson(counts).astype(float)
+
+                def noisy_shape(shape, total=total):
+                    return rng.poisson(shape * total).astype(float)
+            else:
+                if len(fls) > 1:
+                    notes.append(f"detector '{det.name}', '{f.name}': the path-fluorescence estimator does not split "
+                                 "the detected fluorescence by fluorophore; spectral agreement not assessed")
+                    continue
+                counts = np.asarray(spd.fluorescence_photons_per_nm) * step
+                se = np.asarray(spd.fluorescence_photons_per_nm_stderr) * step
+                # effective number of counts: (mean / stderr)^2 of the band total
+                total_se = spd.fluorescence_total_stderr
+                total = round((counts.sum() / total_se) ** 2) if counts.sum() > 0 and total_se > 0 else 0
+                rel = np.divide(se, counts, out=np.zeros_like(se), where=counts > 0)
+
+                def replicate(counts=counts, se=se):
+                    return counts + se * rng.standard_normal(counts.size)
+
+                def noisy_shape(shape, rel=rel):
+                    return shape * (1 + rel * rng.standard_normal(shape.size))
             if total < MIN_COUNTS:
                 notes.append(f"detector '{det.name}', '{f.name}': {total} fluorescence photons detected, fewer than "
                              f"{MIN_COUNTS}; spectral agreement not assessed (run more photons)")
                 continue
             e = np.diff(np.concatenate(([0.0], ki.emission_cdf[i])))
             angle, nrmse, peak, centroid = _metrics(counts, e, wl)
-            boot = np.array([_metrics(rng.poisson(counts).astype(float), e, wl)
-                             for _ in range(BOOTSTRAP_REPLICATES)])
+            boot = np.array([_metrics(replicate(), e, wl) for _ in range(BOOTSTRAP_REPLICATES)])
             sd = boot.std(axis=0, ddof=1)
-            floor = np.array([_angle(rng.poisson(e / e.sum() * total).astype(float) / total, e / e.sum())
-                              for _ in range(BOOTSTRAP_REPLICATES)])
+            shape = e / e.sum()
+            floor = np.array([_angle(noisy_shape(shape), shape) for _ in range(BOOTSTRAP_REPLICATES)])
             length = _face_distance(ki, scene.face_index(det.face), excitation_index)
             filtered = e * np.exp(-mu_a * length)
             if filtered.sum() > 0:

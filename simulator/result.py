@@ -208,6 +208,25 @@ def detector_spectra(t: Tally, names: list[str], centres_nm: np.ndarray, step_nm
     return out
 
 
+def path_detector_spectra(mean: np.ndarray, var: np.ndarray, total_var: np.ndarray, names: list[str],
+                          centres_nm: np.ndarray, step_nm: float) -> dict:
+    """Per-detector spectra of the path-fluorescence estimator (its estimates are weighted means: the standard
+    error of each bin, and of the band total, is the sample standard deviation of its paths over sqrt(N)).
+
+    The estimator estimates fluorescence only, so ``photons_per_nm`` equals ``fluorescence_photons_per_nm``."""
+    out = {}
+    for k, name in enumerate(names):
+        per_nm = (mean[k] / step_nm).tolist()
+        se = (np.sqrt(var[k]) / step_nm).tolist()
+        total = float(mean[k].sum())
+        total_se = float(np.sqrt(total_var[k]))
+        out[name] = DetectorSpectrum(
+            wavelength_nm=[float(x) for x in centres_nm], photons_per_nm=per_nm, photons_per_nm_stderr=se,
+            fluorescence_photons_per_nm=per_nm, fluorescence_photons_per_nm_stderr=se, total=total,
+            total_stderr=total_se, fluorescence_total=total, fluorescence_total_stderr=total_se)
+    return out
+
+
 def fluorophore_tallies(t: Tally, names: list[str]) -> dict:
     """Absorption and emission events per launched photon, per fluorophore."""
     n = t.photons

@@ -411,8 +411,11 @@ class Scene(StrictModel):
     max_fluorescence_events: Annotated[int, Field(ge=0, le=10**9)] | None = None
     max_interactions_per_photon: Annotated[int, Field(ge=10, le=10**9)] = 10_000_000
     chunk_photons: Annotated[int, Field(ge=1, le=10**8)] = 16_384
-    estimator: Literal["forward"] = "forward"
-    """Which estimator runs the scene. Only the forward photon tracer exists so far (see docs/estimators.md)."""
+    estimator: Literal["forward", "path_fluorescence"] = "forward"
+    """Which estimator runs the scene (docs/estimators.md): ``"forward"`` traces photons from the light (every
+    quantity: ledgers, elastic and fluorescent light); ``"path_fluorescence"`` (Abdellah et al. 2017) estimates the
+    detected single-event fluorescence with detector-side paths and a light-side complement (it needs
+    ``max_fluorescence_events: 1``, and a detector aperture on a slab)."""
     records_used: list[dict[str, Any]] = []
     """Database records behind the scene's spectra (filled in by :mod:`simulator.resolve`)."""
 
@@ -433,7 +436,27 @@ class Scene(StrictModel):
                              "solvent whose refractive index is in the database")
         self._check_faces()
         self._check_spectra()
+        self._check_estimator()
         return self
+
+    def _check_estimator(self) -> None:
+        if self.estimator != "path_fluorescence":
+            return
+        if self.max_fluorescence_events != 1:
+            raise ValueError(
+                "estimator 'path_fluorescence' estimates paths with exactly one fluorescence event (Abdellah et al. "
+                f"2017): set max_fluorescence_events to 1 (it is {self.max_fluorescence_events}), or use estimator "
+                "'forward'"
+            )
+        if not self.detectors:
+            raise ValueError("estimator 'path_fluorescence' starts its paths at the detectors: give at least one")
+        if self.geometry.kind == "slab":
+            for i, d in enumerate(self.detectors):
+                if d.aperture_radius_cm is None:
+                    raise ValueError(
+                        f"detectors.{i}.aperture_radius_cm: required with estimator 'path_fluorescence' on a slab "
+                        "(paths start on the aperture; a whole infinite face has no finite area)"
+                    )
 
     def face_index(self, face: str) -> int:
         """Kernel face code 0..5 (-x, +x, -y, +y, -z, +z) of a face name."""

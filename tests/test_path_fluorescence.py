@@ -1,19 +1,21 @@
-"""The detector-side kernel (simulator/kernels/path_fluorescence.py) against the forward estimator.
+"""The detector-side estimator (``estimator: "path_fluorescence"``) against the forward estimator.
 
-Only the clear (non-scattering) walled cuvette is asserted here: there every detected fluorescence photon was
-excited by the ballistic beam, so the kernel's light-side half carries the whole signal, with bounded weights.
-In scattering media the detector-side half is unbiased but its variance is heavy-tailed near a pencil beam
-(docs/estimators.md), so it is not yet exposed through ``simulate()`` and not asserted.
+Issue 4: with ``max_fluorescence_events: 1`` both estimators must give the same detected fluorescence within
+4 standard errors, band-integrated and per 10 nm band, on a clear and on a highly scattering walled cuvette.
+Neither estimator is a reference for the other's code: they share only the scene lowering and the
+Fresnel/HG sampling helpers (each tested against its pdf in test_sampling.py); the forward estimator is
+validated against adding-doubling and Beer-Lambert (test_slab_adding_doubling.py, test_beer_lambert.py).
+The seeds are fixed; over 24 seeds the scattering case gave a spread of the path estimate / reported standard
+error of 0.85-1.05 and a mean within 0.5 sigma of the forward value on every detector (docs/estimators.md).
 """
 
+import copy
 import math
 
 import numpy as np
+import pytest
 
 from simulator import Scene, simulate
-from simulator.kernels.path_fluorescence import run_path_chunks
-from simulator.lower import lower_scene
-from simulator.seeding import chunk_states
 
 DYE = {"name": "dye", "concentration_M": 2e-5, "quantum_yield": 0.8,
        "extinction": {"wavelength_nm": [400.0, 500.0], "per_M_per_cm": [5e4, 5e4]},
@@ -26,50 +28,83 @@ SCENE = {"geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 1.0], "wall
          "spectral_grid": {"start_nm": 400, "stop_nm": 650, "step_nm": 5}, "max_fluorescence_events": 1}
 
 
-def _path_estimate(scene: Scene, n_adjoint: int, n_ballistic: int, chunks: int = 8, seed: int = 5):
-    ki = lower_scene(scene)
-    nf = ki.quantum_yield.shape[0]
-    f = np.diff(np.concatenate((np.zeros((nf, 1)), ki.emission_cdf), axis=1), axis=1)
-    pdf = f.mean(axis=0)
-    pdf /= pdf.sum()
-    cdf = np.cumsum(pdf)
-    cdf[-1] = 1.0
-    etendue = []
-    for d in scene.detectors:
-        cos_c = 0.0 if d.acceptance_half_angle_deg >= 90 else math.cos(math.radians(d.acceptance_half_angle_deg))
-        if d.aperture_radius_cm is None:
-            axis = scene.face_index(d.face) >> 1
-            a1, a2 = (axis + 1) % 3, (axis + 2) % 3
-            area = (ki.outer_hi[a1] - ki.outer_lo[a1]) * (ki.outer_hi[a2] - ki.outer_lo[a2])
-        else:
-            area = math.pi * d.aperture_radius_cm**2
-        n_out = ki.n_out[scene.face_index(d.face)]
-        etendue.append(area * math.pi * (1 - cos_c**2) * n_out**2 / (4 * math.pi * ki.n_medium**2))
-    na = np.full(chunks, n_adjoint // chunks, dtype=np.int64)
-    nb = np.full(chunks, n_ballistic // chunks, dtype=np.int64)
-    a, a2, b, b2, _ = run_path_chunks(ki, chunk_states(seed, 0, chunks), na, nb, pdf, cdf, np.asarray(etendue))
-    n_a, n_b = na.sum(), nb.sum()
-    mean = a.sum(0) / n_a + b.sum(0) / n_b
-    var = ((a2.sum(0) / n_a - (a.sum(0) / n_a) ** 2) / n_a + (b2.sum(0) / n_b - (b.sum(0) / n_b) ** 2) / n_b)
-    return mean, var
+def scattering_scene() -> dict:
+    """tau_s = 20 over the 1 cm path, g = 0.5, dye absorbance 0.1 at 450 nm: most excitation scatters first."""
+    sc = copy.deepcopy(SCENE)
+    sc["medium"]["scattering_per_cm"] = 20.0
+    sc["medium"]["anisotropy"] = 0.5
+    sc["medium"]["fluorophores"][0]["concentration_M"] = 2e-6
+    return sc
+
+
+def assert_agree(scene: dict, forward_photons: int, path_photons: int) -> None:
+    fw = simulate(scene, photons=forward_photons, seed=9)
+    pf = simulate({**scene, "estimator": "path_fluorescence"}, photons=path_photons, seed=4)
+    assert pf.provenance.estimator == "path_fluorescence"
+    step = scene["spectral_grid"]["step_nm"]
+    for name, f in fw.detectors.items():
+        p = pf.detectors[name]
+        assert p.fluorescence_total > 0 and p.fluorescence_total_stderr > 0, name
+        sigma = math.hypot(f.fluorescence_total_stderr, p.fluorescence_total_stderr)
+        assert abs(p.fluorescence_total - f.fluorescence_total) < 4 * sigma, (name, p.fluorescence_total,
+                                                                             f.fluorescence_total, sigma)
+        fa = np.asarray(f.fluorescence_photons_per_nm) * step
+        fv = (np.asarray(f.fluorescence_photons_per_nm_stderr) * step) ** 2
+        pa = np.asarray(p.fluorescence_photons_per_nm) * step
+        pv = (np.asarray(p.fluorescence_photons_per_nm_stderr) * step) ** 2
+        bands = 0
+        for lo in range(0, fa.size - 1, 2):  # 10 nm bands (two 5 nm bins)
+            band = slice(lo, lo + 2)
+            sigma = math.sqrt(fv[band].sum() + pv[band].sum())
+            # bands holding under 1% of the fluorescence (the emission's tails) get too few paths for a normal
+            # error: at 40 000 paths the 600 nm bin, 0.2% of the emission, had ~13 detector-side paths
+            if fa[band].sum() < 0.01 * fa.sum():
+                continue
+            bands += 1
+            assert abs(pa[band].sum() - fa[band].sum()) < 4 * sigma, (name, lo, pa[band].sum(), fa[band].sum(), sigma)
+        assert bands >= 6, name
 
 
 def test_clear_walled_cuvette_agrees_with_the_forward_estimator():
-    scene = Scene.model_validate(SCENE)
-    forward = simulate(SCENE, photons=1_000_000, seed=9)
-    mean, var = _path_estimate(scene, n_adjoint=2_000, n_ballistic=160_000)
-    step = scene.spectral_grid.step_nm
-    for k, det in enumerate(scene.detectors):
-        spd = forward.detectors[det.name]
-        fw = np.asarray(spd.fluorescence_photons_per_nm) * step
-        fw_var = (np.asarray(spd.fluorescence_photons_per_nm_stderr) * step) ** 2
-        # band-integrated (the forward bins are multinomial: the band total's variance is p(1-p)/N)
-        total_sigma = math.hypot(spd.fluorescence_total_stderr, math.sqrt(var[k].sum()))
-        assert abs(mean[k].sum() - spd.fluorescence_total) < 4 * total_sigma, (det.name, mean[k].sum(),
-                                                                             spd.fluorescence_total, total_sigma)
-        # per 10 nm band (two 5 nm bins)
-        for lo in range(0, fw.size - 1, 2):
-            band = slice(lo, lo + 2)
-            sigma = math.sqrt(fw_var[band].sum() + var[k][band].sum())
-            if sigma > 0:
-                assert abs(mean[k][band].sum() - fw[band].sum()) < 4 * sigma, (det.name, lo)
+    assert_agree(SCENE, forward_photons=1_000_000, path_photons=200_000)
+
+
+def test_highly_scattering_cuvette_agrees_with_the_forward_estimator():
+    assert_agree(scattering_scene(), forward_photons=400_000, path_photons=40_000)
+
+
+def test_path_estimate_is_reproducible_across_threads():
+    sc = {**scattering_scene(), "estimator": "path_fluorescence", "chunk_photons": 512}
+    a = simulate(sc, photons=3_000, seed=2, threads=1)
+    b = simulate(sc, photons=3_000, seed=2, threads=2)
+    for name in a.detectors:
+        assert a.detectors[name].fluorescence_photons_per_nm == b.detectors[name].fluorescence_photons_per_nm
+
+
+def test_path_result_carries_checks_and_says_what_it_estimates():
+    r = simulate({**SCENE, "estimator": "path_fluorescence"}, photons=20_000, seed=1)
+    assert r.ledger == {} and r.fluorophores == {}
+    assert any("fluorescence only" in w for w in r.warnings)
+    names = [c.name for c in r.checks.energy]
+    assert all("detected energy" in n for n in names) and len(names) == 3
+    assert all(c.passed for c in r.checks.energy)
+    assert r.checks.spectral and all(s.counts > 0 for s in r.checks.spectral)
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"max_fluorescence_events": None}, "max_fluorescence_events to 1"),
+    ({"max_fluorescence_events": 2}, "max_fluorescence_events to 1"),
+    ({"detectors": []}, "at least one"),
+])
+def test_path_estimator_bad_scenes(change, message):
+    with pytest.raises(ValueError, match=message):
+        Scene.model_validate({**SCENE, "estimator": "path_fluorescence", **change})
+
+
+def test_path_estimator_on_a_slab_needs_apertures():
+    slab = {"geometry": {"kind": "slab", "thickness_cm": 0.2, "n_medium": 1.33}, "medium": {"fluorophores": [DYE]},
+            "source": {"kind": "pencil", "wavelength_nm": 450.0}, "detectors": [{"name": "t", "face": "top"}],
+            "spectral_grid": {"start_nm": 400, "stop_nm": 650, "step_nm": 5}, "max_fluorescence_events": 1,
+            "estimator": "path_fluorescence"}
+    with pytest.raises(ValueError, match=r"detectors\.0\.aperture_radius_cm"):
+        Scene.model_validate(slab)

@@ -224,11 +224,14 @@ def _sample_beam(ki, mu_t_x, state, seg_p, seg_d, seg_len, seg_w):
 
 
 @njit(**JIT)
-def _beam_nee(x, w_out, use_phase, mu_t_x, mu_s_x, g_x, seg_p, seg_d, seg_len, seg_w, n_seg, state):
+def _beam_nee(x, w_out, use_phase, mu_t_x, mu_s_x, g_x, seg_p, seg_d, seg_len, seg_w, n_seg, tube, state):
     """Single-scattered excitation at ``x``: one sample of the integral over the beam's ballistic segments.
 
     Returns the fluence (use_phase False) or the radiance scattered at x into direction ``w_out`` (use_phase
-    True: times the HG phase function per steradian at x) of light scattered once on the beam.
+    True: times the HG phase function per steradian at x) of light scattered once on the beam, counting only
+    connections to a segment whose line is at least ``tube`` (cm) from x: light whose next vertex lies closer to
+    the segment it scattered on is counted from the light side (:func:`_ballistic_chunk`), so the weight here is
+    bounded by about pi / tube instead of growing as 1/d.
     """
     if n_seg == 0:
         return 0.0
@@ -244,7 +247,7 @@ def _beam_nee(x, w_out, use_phase, mu_t_x, mu_s_x, g_x, seg_p, seg_d, seg_len, s
     py = x[1] - (sy + t0 * dy)
     pz = x[2] - (sz + t0 * dz)
     dperp = math.sqrt(px * px + py * py + pz * pz)
-    if dperp <= 0.0:
+    if dperp <= 0.0 or dperp < tube:
         return 0.0
     ta = math.atan2(-t0, dperp)
     tb = math.atan2(seg_len[j] - t0, dperp)
@@ -271,7 +274,7 @@ def _beam_nee(x, w_out, use_phase, mu_t_x, mu_s_x, g_x, seg_p, seg_d, seg_len, s
 
 
 @njit(**JIT)
-def _scattered_fluence(ki, x, wx, state, seg_p, seg_d, seg_len, seg_w, n_seg):
+def _scattered_fluence(ki, x, wx, state, seg_p, seg_d, seg_len, seg_w, n_seg, tube):
     """Estimate of the fluence at x of excitation (wavelength index wx) that has scattered at least twice.
 
     (Light scattered once is sampled from the light side, where its 1/d density near a pencil beam is a density,
@@ -297,7 +300,7 @@ def _scattered_fluence(ki, x, wx, state, seg_p, seg_d, seg_len, seg_w, n_seg):
         for a in range(3):
             w_out[a] = -d[a]
         radiance += p_s * _beam_nee(p, w_out, True, mu_t_x, mu_s_x, g_x, seg_p, seg_d, seg_len, seg_w, n_seg,
-                                    state)
+                                    tube, state)
         if not _scatter(d, p_s, g_x, state):
             break
     return 4.0 * math.pi * radiance
@@ -346,7 +349,8 @@ def _detected(ki, k, p, d, face):
 
 
 @njit(**JIT)
-def _adjoint_chunk(ki, k, state, n_paths, emission_pdf, emission_cdf_mix, etendue_factor, out_sum, out_sq, work):
+def _adjoint_chunk(ki, k, state, n_paths, emission_pdf, emission_cdf_mix, etendue_factor, tube_cm, out_sum, out_sq,
+                   out_tsq, work):
     """Detector-side paths of detector k: scattered-excitation fluorescence per bin (sums of contributions)."""
     nf = ki.quantum_yield.shape[0]
     p = np.empty(3)
@@ -383,16 +387,17 @@ def _adjoint_chunk(ki, k, state, n_paths, emission_pdf, emission_cdf_mix, etendu
             if ev != EV_COLLISION:
                 break
             work[0] += 1
-            score += _scattered_fluence(ki, p, wx, state, seg_p, seg_d, seg_len, seg_w, n_seg) / mu_t_m
+            score += _scattered_fluence(ki, p, wx, state, seg_p, seg_d, seg_len, seg_w, n_seg, tube_cm[wx]) / mu_t_m
             if not _scatter(d, p_s_m, g_m, state):
                 break
         c = etendue_factor * emit * score / pdf_m
         out_sum[m] += c
         out_sq[m] += c * c
+        out_tsq[0] += c * c  # a path adds to one bin: its band total is c
 
 
 @njit(**JIT)
-def _emit_and_follow(ki, p, i, weight, state, out_sum, out_sq, work):
+def _emit_and_follow(ki, p, i, weight, state, hits, n_hits, work):
     """Emission by fluorophore i at p (isotropic, bin from its emission), followed at lambda_m to the detectors."""
     nd = ki.det_face.shape[0]
     d = np.empty(3)
@@ -406,15 +411,107 @@ def _emit_and_follow(ki, p, i, weight, state, out_sum, out_sq, work):
         ev, region, face = _fly(ki, p, d, region, mu_t_m, state, ki.max_interface_streak)
         if ev == EV_ESCAPED:
             for k in range(nd):
-                if _detected(ki, k, p, d, face):
-                    out_sum[k, m] += weight
-                    out_sq[k, m] += weight * weight
+                if _detected(ki, k, p, d, face) and n_hits[0] < hits.shape[0]:
+                    h = n_hits[0]
+                    hits[h, 0] = k
+                    hits[h, 1] = m
+                    hits[h, 2] = weight
+                    n_hits[0] = h + 1
             return
         if ev != EV_COLLISION:
             return
         work[1] += 1
         if not _scatter(d, p_s_m, g_m, state):
             return
+
+
+@njit(**JIT)
+def _straight(y, d0, p, d):
+    """Whether p was reached from y by a straight flight along d0 (no reflection or refraction on the way)."""
+    if d[0] != d0[0] or d[1] != d0[1] or d[2] != d0[2]:
+        return False
+    vx = p[0] - y[0]
+    vy = p[1] - y[1]
+    vz = p[2] - y[2]
+    cx = vy * d0[2] - vz * d0[1]
+    cy = vz * d0[0] - vx * d0[2]
+    cz = vx * d0[1] - vy * d0[0]
+    return vx * d0[0] + vy * d0[1] + vz * d0[2] >= 0.0 and cx * cx + cy * cy + cz * cz <= 1e-18
+
+
+@njit(**JIT)
+def _line_distance(x, a, u):
+    """Distance (cm) from x to the line through a with unit direction u."""
+    t = (x[0] - a[0]) * u[0] + (x[1] - a[1]) * u[1] + (x[2] - a[2]) * u[2]
+    px = x[0] - (a[0] + t * u[0])
+    py = x[1] - (a[1] + t * u[1])
+    pz = x[2] - (a[2] + t * u[2])
+    return math.sqrt(px * px + py * py + pz * pz)
+
+
+@njit(**JIT)
+def _excite_and_follow(ki, p, d, wx, weight, state, hits, n_hits, work):
+    """Excitation scattering at p (``weight`` includes the scattering probability), then an analog walk at lambda_x.
+
+    When a fluorophore absorbs, it emits (weight times its quantum yield) and the emission is followed at
+    lambda_m to the detectors; background absorption or escape ends the path.
+    """
+    nf = ki.quantum_yield.shape[0]
+    mu_t_x = ki.mu_t[wx]
+    p_s = ki.interact_cdf[wx, 0]
+    g_x = ki.g[wx]
+    cos_t = sample_hg_cos(g_x, next_uniform(state))
+    cp, sp = _sample_azimuth(state)
+    d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
+    region = REGION_MEDIUM
+    for _step in range(ki.max_interactions):
+        ev, region, _face = _fly(ki, p, d, region, mu_t_x, state, ki.max_interface_streak)
+        if ev != EV_COLLISION:
+            return
+        work[1] += 1
+        u = next_uniform(state)
+        if u < p_s:
+            cos_t = sample_hg_cos(g_x, u / p_s)
+            cp, sp = _sample_azimuth(state)
+            d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
+            continue
+        if u < ki.interact_cdf[wx, 1]:
+            return
+        for i in range(nf):
+            if u < ki.interact_cdf[wx, 2 + i]:
+                if ki.quantum_yield[i] > 0.0:
+                    _emit_and_follow(ki, p, i, weight * ki.quantum_yield[i], state, hits, n_hits, work)
+                return
+        return
+
+
+@njit(**JIT)
+def _flush(hits, n_hits, det_acc, out_sum, out_sq, out_tsq):
+    """Add one light-side path's detections (up to three emissions, each possibly seen by several detectors):
+    sums per bin, squares of the path's total per bin and per detector band (so the standard errors are those of
+    independent paths, however many of its emissions a path detects)."""
+    n = n_hits[0]
+    for a in range(n):
+        k = int(hits[a, 0])
+        out_sum[k, int(hits[a, 1])] += hits[a, 2]
+        det_acc[k] += hits[a, 2]
+    for a in range(n):
+        k = int(hits[a, 0])
+        if det_acc[k] != 0.0:
+            out_tsq[k] += det_acc[k] * det_acc[k]
+            det_acc[k] = 0.0
+    for a in range(n):
+        w = hits[a, 2]
+        if w == 0.0:
+            continue
+        k = int(hits[a, 0])
+        m = int(hits[a, 1])
+        for b in range(a + 1, n):
+            if int(hits[b, 0]) == k and int(hits[b, 1]) == m:
+                w += hits[b, 2]
+                hits[b, 2] = 0.0
+        out_sq[k, m] += w * w
+    n_hits[0] = 0
 
 
 @njit(**JIT)
@@ -439,7 +536,7 @@ def _depth(mu, length, u):
 
 
 @njit(**JIT)
-def _ballistic_chunk(ki, state, n_paths, out_sum, out_sq, work):
+def _ballistic_chunk(ki, state, n_paths, tube_cm, out_sum, out_sq, out_tsq, work):
     """Light-side paths: emission excited by the ballistic beam, or by light scattered once on the beam.
 
     Each path samples a beam polyline, then (i) an emission point on it in proportion to mu_a,i T(s) QY_i, and
@@ -455,7 +552,15 @@ def _ballistic_chunk(ki, state, n_paths, out_sum, out_sq, work):
     seg_len = np.empty(MAX_SEGMENTS)
     seg_w = np.empty(MAX_SEGMENTS)
     prob = np.empty((MAX_SEGMENTS, max(nf, 1)))
+    y = np.empty(3)
+    d0 = np.empty(3)
+    q = np.empty(3)
+    nd = ki.det_face.shape[0]
+    hits = np.empty((3 * max(nd, 1), 3))
+    n_hits = np.zeros(1, dtype=np.int64)
+    det_acc = np.zeros(max(nd, 1))
     for _ in range(n_paths):
+        _flush(hits, n_hits, det_acc, out_sum, out_sq, out_tsq)
         wx = ki.source_line if ki.source_line >= 0 else sample_cdf(ki.source_cdf, next_uniform(state))
         mu_t_x = ki.mu_t[wx]
         p_s_x = ki.interact_cdf[wx, 0]
@@ -477,7 +582,7 @@ def _ballistic_chunk(ki, state, n_paths, out_sum, out_sq, work):
             t = _depth(mu_t_x, seg_len[jj], next_uniform(state))
             for a in range(3):
                 p[a] = seg_p[jj, a] + t * seg_d[jj, a]
-            _emit_and_follow(ki, p, ii, total, state, out_sum, out_sq, work)
+            _emit_and_follow(ki, p, ii, total, state, hits, n_hits, work)
         # (ii) excitation scattered once on the beam
         if scatter_total <= 0.0:
             continue
@@ -491,6 +596,9 @@ def _ballistic_chunk(ki, state, n_paths, out_sum, out_sq, work):
         cos_t = sample_hg_cos(ki.g[wx], next_uniform(state))
         cp, sp = _sample_azimuth(state)
         d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
+        for a in range(3):
+            y[a] = p[a]
+            d0[a] = d[a]
         ev, _region, _face = _fly(ki, p, d, REGION_MEDIUM, mu_t_x, state, ki.max_interface_streak)
         if ev != EV_COLLISION:
             continue
@@ -498,27 +606,44 @@ def _ballistic_chunk(ki, state, n_paths, out_sum, out_sq, work):
         for i in range(nf):
             prob[0, i] = (ki.interact_cdf[wx, 2 + i] - ki.interact_cdf[wx, 1 + i]) * ki.quantum_yield[i]
             emit += prob[0, i]
-        if emit <= 0.0:
+        if emit > 0.0:
+            _j, ii = _pick(prob, 1, nf, emit, next_uniform(state))
+            for a in range(3):
+                q[a] = p[a]
+            _emit_and_follow(ki, q, ii, scatter_total * emit, state, hits, n_hits, work)
+        # (iii) the excitation scatters again at p: from the light side when p was reached through a wall
+        # reflection, or lies within tube_cm of the line it scattered from (the detector side connects only
+        # straight, farther second vertices to the beam)
+        if p_s_x <= 0.0:
             continue
-        _j, ii = _pick(prob, 1, nf, emit, next_uniform(state))
-        _emit_and_follow(ki, p, ii, scatter_total * emit, state, out_sum, out_sq, work)
+        straight = _straight(y, d0, p, d)
+        if straight and _line_distance(p, seg_p[jj], seg_d[jj]) >= tube_cm[wx]:
+            continue
+        _excite_and_follow(ki, p, d, wx, scatter_total * p_s_x, state, hits, n_hits, work)
+    _flush(hits, n_hits, det_acc, out_sum, out_sq, out_tsq)
 
 
 @njit(**JIT_PARALLEL)
-def run_path_chunks(ki, states, n_adjoint, n_ballistic, emission_pdf, emission_cdf_mix, etendue_factors):
-    """Run chunks of both path families; per chunk: (adjoint sums (nd, nb), squares, ballistic sums, squares, work)."""
+def run_path_chunks(ki, states, n_adjoint, n_ballistic, emission_pdf, emission_cdf_mix, etendue_factors, tube_cm):
+    """Run chunks of both path families.
+
+    Returns per chunk: detector-side sums (n, nd, nb), their squares, squares of the path band totals (n, nd),
+    the same three for the light side, and work counters (n, 2): detector-side and light-side collisions.
+    """
     n = states.shape[0]
     nd = ki.det_face.shape[0]
     nb = ki.source_cdf.shape[0]
     adj_sum = np.zeros((n, nd, nb))
     adj_sq = np.zeros((n, nd, nb))
+    adj_tsq = np.zeros((n, nd))
     bal_sum = np.zeros((n, nd, nb))
     bal_sq = np.zeros((n, nd, nb))
+    bal_tsq = np.zeros((n, nd))
     work = np.zeros((n, 2), dtype=np.int64)
     for c in prange(n):
         state = states[c].copy()
         for k in range(nd):
             _adjoint_chunk(ki, k, state, n_adjoint[c], emission_pdf, emission_cdf_mix, etendue_factors[k],
-                           adj_sum[c, k], adj_sq[c, k], work[c])
-        _ballistic_chunk(ki, state, n_ballistic[c], bal_sum[c], bal_sq[c], work[c])
-    return adj_sum, adj_sq, bal_sum, bal_sq, work
+                           tube_cm, adj_sum[c, k], adj_sq[c, k], adj_tsq[c, k:k + 1], work[c])
+        _ballistic_chunk(ki, state, n_ballistic[c], tube_cm, bal_sum[c], bal_sq[c], bal_tsq[c], work[c])
+    return adj_sum, adj_sq, adj_tsq, bal_sum, bal_sq, bal_tsq, work

@@ -1,0 +1,183 @@
+"""The detector-side ("path fluorescence") estimator of Abdellah et al. 2017, with a light-side complement.
+
+Drives :func:`simulator.kernels.path_fluorescence.run_path_chunks` chunk by chunk (per-chunk sums added in chunk
+order, so a seed fixes the result at any thread count and batch size) and turns the sums into detected
+fluorescence spectra with standard errors. See docs/estimators.md for the equations.
+
+Budget
+------
+A chunk of ``n`` paths runs ``n // 2`` light-side paths (emission excited by the ballistic beam, by light
+scattered once on it, and by light whose second scattering lies within the tube around the beam or behind a
+wall reflection) and ``n // 2`` detector-side paths shared equally by the detectors (emission excited by light
+scattered at least twice). When the medium does not scatter at any source wavelength the detector-side family
+carries nothing, and the whole budget goes to the light side.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+from ..kernels.path_fluorescence import run_path_chunks
+from ..lower import KernelInputs
+from ..seeding import chunk_sizes, chunk_states
+from .forward import BATCH_SECONDS, Progress
+
+TUBE_MEAN_FREE_PATHS = 0.2
+"""Radius of the tube around each beam segment, in mean free paths at the excitation wavelength: a second
+excitation vertex inside it is counted from the light side, outside it from the detector side (an exact split of
+path space; the radius only moves variance between the two families). The detector-side weight is bounded by
+about pi / tube."""
+TUBE_MAX_FRACTION = 0.05
+"""...and at most this fraction of the medium's smallest inner dimension."""
+
+
+@dataclass
+class PathTally:
+    """Per-bin sums and sums of squares of both path families, accumulated in chunk order."""
+
+    n_detectors: int
+    n_bins: int
+    adjoint_paths: int = 0
+    light_paths: int = 0
+    chunks: int = 0
+    adj_sum: np.ndarray = field(init=False)
+    adj_sq: np.ndarray = field(init=False)
+    adj_tsq: np.ndarray = field(init=False)
+    light_sum: np.ndarray = field(init=False)
+    light_sq: np.ndarray = field(init=False)
+    light_tsq: np.ndarray = field(init=False)
+    work: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        shape = (self.n_detectors, self.n_bins)
+        self.adj_sum, self.adj_sq = np.zeros(shape), np.zeros(shape)
+        self.light_sum, self.light_sq = np.zeros(shape), np.zeros(shape)
+        self.adj_tsq, self.light_tsq = np.zeros(self.n_detectors), np.zeros(self.n_detectors)
+        self.work = np.zeros(2, dtype=np.int64)
+
+    def add_chunks(self, raw: tuple, n_adjoint: np.ndarray, n_light: np.ndarray) -> None:
+        adj_sum, adj_sq, adj_tsq, light_sum, light_sq, light_tsq, work = raw
+        for c in range(adj_sum.shape[0]):
+            self.adj_sum += adj_sum[c]
+            self.adj_sq += adj_sq[c]
+            self.adj_tsq += adj_tsq[c]
+            self.light_sum += light_sum[c]
+            self.light_sq += light_sq[c]
+            self.light_tsq += light_tsq[c]
+        self.work += work.sum(axis=0)
+        self.adjoint_paths += int(n_adjoint.sum())
+        self.light_paths += int(n_light.sum())
+        self.chunks += int(adj_sum.shape[0])
+
+    def mean_and_variance(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Detected fluorescence per bin (photons per launched photon), the variance of each bin's estimate, and
+        the variance of each detector's band total (from the squares of the paths' own totals: a light-side path
+        may add to several bins)."""
+        mean = np.zeros((self.n_detectors, self.n_bins))
+        var = np.zeros_like(mean)
+        total_var = np.zeros(self.n_detectors)
+        for s, sq, tsq, n in ((self.adj_sum, self.adj_sq, self.adj_tsq, self.adjoint_paths),
+                              (self.light_sum, self.light_sq, self.light_tsq, self.light_paths)):
+            if n == 0:
+                continue
+            m = s / n
+            mean += m
+            var += np.maximum(sq / n - m * m, 0.0) / max(n - 1, 1)
+            mt = s.sum(axis=1) / n
+            total_var += np.maximum(tsq / n - mt * mt, 0.0) / max(n - 1, 1)
+        return mean, var, total_var
+
+
+def emission_sampling(ki: KernelInputs) -> tuple[np.ndarray, np.ndarray]:
+    """Distribution of the detector-side emission bin: the mean of the fluorophores' emission distributions
+    weighted by their quantum yields (any distribution that covers every emitting bin is unbiased)."""
+    nf, nb = ki.quantum_yield.shape[0], ki.source_cdf.shape[0]
+    if nf == 0:
+        pdf = np.full(nb, 1.0 / nb)
+    else:
+        f = np.diff(np.concatenate((np.zeros((nf, 1)), ki.emission_cdf), axis=1), axis=1)
+        pdf = (f * np.maximum(ki.quantum_yield, 1e-300)[:, None]).sum(axis=0)
+        pdf = pdf / pdf.sum() if pdf.sum() > 0 else np.full(nb, 1.0 / nb)
+    cdf = np.cumsum(pdf)
+    cdf /= cdf[-1]
+    cdf[-1] = 1.0
+    return np.ascontiguousarray(pdf), np.ascontiguousarray(cdf)
+
+
+def etendue_factors(scene, ki: KernelInputs) -> np.ndarray:
+    """E_D n_out^2 / (4 pi n_medium^2) per detector: the étendue (aperture area times projected solid angle of the
+    acceptance cone, pi sin^2(theta_c)) in the ambient medium, converted to the medium by n^2 (étendue is
+    conserved through refraction) and divided by the 4 pi of isotropic emission."""
+    out = []
+    for d in scene.detectors:
+        half = d.acceptance_half_angle_deg
+        sin2 = 1.0 if half >= 90 else math.sin(math.radians(half)) ** 2
+        face = scene.face_index(d.face)
+        if d.aperture_radius_cm is None:
+            axis = face >> 1
+            a1, a2 = (axis + 1) % 3, (axis + 2) % 3
+            area = (ki.outer_hi[a1] - ki.outer_lo[a1]) * (ki.outer_hi[a2] - ki.outer_lo[a2])
+        else:
+            area = math.pi * d.aperture_radius_cm ** 2
+        n_out = ki.n_out[face]
+        out.append(area * math.pi * sin2 * n_out ** 2 / (4.0 * math.pi * ki.n_medium ** 2))
+    return np.asarray(out, dtype=np.float64)
+
+
+def tube_radii_cm(ki: KernelInputs) -> np.ndarray:
+    """Tube radius per wavelength index (see :data:`TUBE_MEAN_FREE_PATHS`)."""
+    size = float(np.min(ki.inner_hi - ki.inner_lo))
+    cap = TUBE_MAX_FRACTION * size if math.isfinite(size) else math.inf
+    with np.errstate(divide="ignore"):
+        mfp = np.where(ki.mu_t > 0, TUBE_MEAN_FREE_PATHS / np.maximum(ki.mu_t, 1e-300), math.inf)
+    return np.ascontiguousarray(np.minimum(mfp, cap), dtype=np.float64)
+
+
+def scatters_at_source(ki: KernelInputs) -> bool:
+    """Whether the medium scatters at any wavelength the source emits."""
+    if ki.source_line >= 0:
+        idx = np.array([ki.source_line])
+    else:
+        idx = np.nonzero(np.diff(np.concatenate(([0.0], ki.source_cdf))) > 0)[0]
+    return bool(np.any(ki.interact_cdf[idx, 0] * ki.mu_t[idx] > 0))
+
+
+def run_path_fluorescence(scene, ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int,
+                          threads: int = 1, progress: Progress | None = None) -> PathTally:
+    """Run ``photons`` paths (both families, see the module docstring) and return the summed tallies."""
+    nd, nb = ki.det_face.shape[0], ki.source_cdf.shape[0]
+    pdf, cdf = emission_sampling(ki)
+    etendue = etendue_factors(scene, ki)
+    tube = tube_radii_cm(ki)
+    detector_side = scatters_at_source(ki) and nd > 0
+    sizes = chunk_sizes(photons, chunk_photons)
+    tally = PathTally(n_detectors=nd, n_bins=nb)
+    batch = max(1, 2 * threads)
+    first = 0
+    while first < sizes.size:
+        n = sizes[first:first + batch]
+        if detector_side:
+            n_adj = np.maximum(n // 2 // nd, 1)
+            n_light = n - n_adj * nd
+        else:
+            n_adj = np.zeros_like(n)
+            n_light = n.copy()
+        states = chunk_states(seed, first, n.size)
+        t0 = time.perf_counter()
+        with numba.parallel_chunksize(1):
+            raw = run_path_chunks(ki, states, np.ascontiguousarray(n_adj), np.ascontiguousarray(n_light), pdf, cdf,
+                                  etendue, tube)
+        dt = time.perf_counter() - t0
+        tally.add_chunks(raw, n_adj, n_light)
+        first += n.size
+        if progress is not None:
+            progress(int(sizes[:first].sum()), photons)
+        per_chunk = dt / n.size
+        wanted = int(BATCH_SECONDS / per_chunk) if per_chunk > 0 else 64 * threads
+        batch = max(threads, min(64 * threads, (wanted // threads) * threads, 2 * batch))
+    return tally
