@@ -1,6 +1,6 @@
 """The ``fluorosim`` command line.
 
-``fluorosim simulate SCENE.json [--photons N] [--seed S] [--threads T] [--output OUT.json]`` validates the scene,
+``fluorosim simulate SCENE.json [--photons N] [--seed S] [--estimator E] [--threads T] [--output OUT.json]`` validates the scene,
 runs it and writes the result as JSON (stdout without ``--output``); a progress bar appears on stderr once a run
 has taken more than a second. A bad scene exits with status 2 and one line per problem, naming the field.
 """
@@ -84,6 +84,8 @@ def simulate(
     scene: Annotated[Path, typer.Argument(help="Scene JSON file.")],
     photons: Annotated[int | None, typer.Option(help="Override the scene's photon count.")] = None,
     seed: Annotated[int | None, typer.Option(help="Override the scene's seed.")] = None,
+    estimator: Annotated[str | None, typer.Option(help="Override the scene's estimator: forward or "
+                                                  "path_fluorescence (docs/estimators.md).")] = None,
     threads: Annotated[int | None, typer.Option(help="Numba threads (default: all cores); the result does "
                                                 "not depend on it.")] = None,
     output: Annotated[Path | None, typer.Option("--output", "-o", help="Write the result JSON here.")] = None,
@@ -95,6 +97,8 @@ def simulate(
         data["photons"] = photons
     if seed is not None:
         data["seed"] = seed
+    if estimator is not None:
+        data["estimator"] = estimator
     try:
         model = Scene.model_validate(data)
     except ValidationError as exc:

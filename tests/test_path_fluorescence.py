@@ -108,3 +108,21 @@ def test_path_estimator_on_a_slab_needs_apertures():
             "estimator": "path_fluorescence"}
     with pytest.raises(ValueError, match=r"detectors\.0\.aperture_radius_cm"):
         Scene.model_validate(slab)
+
+
+def test_cli_estimator_option(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from simulator.cli import app
+
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(SCENE))
+    out = tmp_path / "r.json"
+    res = CliRunner().invoke(app, ["simulate", str(path), "--estimator", "path_fluorescence", "--photons", "2000",
+                                   "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert json.loads(out.read_text())["provenance"]["estimator"] == "path_fluorescence"
+    res = CliRunner().invoke(app, ["simulate", str(path), "--estimator", "backward"])
+    assert res.exit_code == 2 and "estimator" in res.output and "Traceback" not in res.output
