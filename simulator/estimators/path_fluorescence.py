@@ -27,12 +27,12 @@ from ..lower import KernelInputs
 from ..seeding import chunk_sizes, chunk_states
 from .forward import BATCH_SECONDS, Progress
 
-TUBE_MEAN_FREE_PATHS = 0.2
+TUBE_MEAN_FREE_PATHS = 1.0
 """Radius of the tube around each beam segment, in mean free paths at the excitation wavelength: a second
 excitation vertex inside it is counted from the light side, outside it from the detector side (an exact split of
 path space; the radius only moves variance between the two families). The detector-side weight is bounded by
 about pi / tube."""
-TUBE_MAX_FRACTION = 0.05
+TUBE_MAX_FRACTION = 0.1
 """...and at most this fraction of the medium's smallest inner dimension."""
 
 
