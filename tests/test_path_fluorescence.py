@@ -73,6 +73,29 @@ def test_highly_scattering_cuvette_agrees_with_the_forward_estimator():
     assert_agree(scattering_scene(), forward_photons=400_000, path_photons=40_000)
 
 
+def variant(kind: str) -> dict:
+    if kind == "slab":
+        return {"geometry": {"kind": "slab", "thickness_cm": 0.3, "n_medium": 1.33,
+                             "slides": {"thickness_cm": 0.1, "n": 1.5}},
+                "medium": {"fluorophores": [DYE], "scattering_per_cm": 10.0, "anisotropy": 0.7},
+                "source": {"kind": "pencil", "wavelength_nm": 450.0},
+                "detectors": [{"name": "top", "face": "top", "aperture_radius_cm": 0.5},
+                              {"name": "bottom", "face": "bottom", "aperture_radius_cm": 0.3,
+                               "acceptance_half_angle_deg": 30}],
+                "spectral_grid": {"start_nm": 400, "stop_nm": 650, "step_nm": 5}, "max_fluorescence_events": 1}
+    sc = scattering_scene()
+    if kind == "oblique top-hat beam":
+        sc["source"] = {"kind": "beam", "radius_cm": 0.2, "wavelength_nm": 450.0, "direction": [1.0, 0.3, 0.1]}
+    else:  # a lamp: a spectral source, so lambda_x is sampled per path
+        sc["source"] = {"kind": "pencil", "spectrum": {"wavelength_nm": [420, 440, 470], "values": [0, 1, 0]}}
+    return sc
+
+
+@pytest.mark.parametrize("kind", ["slab", "oblique top-hat beam", "lamp"])
+def test_scattering_variants_agree_with_the_forward_estimator(kind):
+    assert_agree(variant(kind), forward_photons=400_000, path_photons=40_000)
+
+
 def test_path_estimate_is_reproducible_across_threads():
     sc = {**scattering_scene(), "estimator": "path_fluorescence", "chunk_photons": 512}
     a = simulate(sc, photons=3_000, seed=2, threads=1)
