@@ -26,6 +26,7 @@ from .result import (
     work_per_photon,
 )
 from .scene import Scene
+from .stopping import Stopping, rule_for
 
 
 def package_version() -> str:
@@ -109,9 +110,16 @@ PATH_NOTE = ("estimator 'path_fluorescence' estimates the detected single-event 
              "empty; run estimator 'forward' for them")
 
 
+def _stopping(rule, record: dict, elapsed_s: float) -> Stopping:
+    return Stopping(target_relative_error=rule.target, signal=rule.description, elapsed_s=elapsed_s,
+                    time_budget_s=rule.time_budget_s, **record)
+
+
 def _simulate_path(scene: Scene, ki, n_threads: int, progress: Progress | None, t0: float) -> SimulationResult:
-    tally = run_path_fluorescence(scene, ki, photons=scene.photons, seed=scene.seed,
-                                  chunk_photons=scene.chunk_photons, threads=n_threads, progress=progress)
+    rule = rule_for(scene)
+    tally = run_path_fluorescence(scene, ki, photons=rule.cap, seed=scene.seed,
+                                  chunk_photons=scene.chunk_photons, threads=n_threads, progress=progress,
+                                  rule=rule)
     mean, var, total_var = tally.mean_and_variance()
     paths = tally.adjoint_paths * ki.det_face.shape[0] + tally.light_paths
     return SimulationResult(
@@ -125,6 +133,7 @@ def _simulate_path(scene: Scene, ki, n_threads: int, progress: Progress | None, 
         warnings=[*_warnings_spectra(scene), PATH_NOTE],
         provenance=_provenance(scene, paths, tally.chunks, n_threads),
         elapsed_s=time.perf_counter() - t0,
+        stopping=_stopping(rule, tally.stopping, time.perf_counter() - t0),
     )
 
 
@@ -155,7 +164,7 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
     if seed is not None:
         updates["seed"] = seed
     if updates:
-        scene = Scene.model_validate({**scene.model_dump(), **updates})
+        scene = Scene.model_validate({**scene.model_dump(exclude_unset=True), **updates})
     t0 = time.perf_counter()
     ki = lower_scene(scene)
     previous = numba.get_num_threads()
@@ -166,8 +175,9 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
             result = _simulate_path(scene, ki, n_threads, progress, t0)
             result.checks = run_checks(scene, result, ki)
             return result
-        tally = run_forward(ki, photons=scene.photons, seed=scene.seed, chunk_photons=scene.chunk_photons,
-                            threads=n_threads, progress=progress)
+        rule = rule_for(scene)
+        tally = run_forward(ki, photons=rule.cap, seed=scene.seed, chunk_photons=scene.chunk_photons,
+                            threads=n_threads, progress=progress, rule=rule)
     finally:
         numba.set_num_threads(previous)
     ledger, ledger_se, energy, energy_se = ledgers(tally)
@@ -184,6 +194,7 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
         warnings=_warnings(scene, tally),
         provenance=_provenance(scene, tally.photons, tally.chunks, n_threads),
         elapsed_s=time.perf_counter() - t0,
+        stopping=_stopping(rule, tally.stopping, time.perf_counter() - t0),
     )
     result.checks = run_checks(scene, result, ki)
     return result

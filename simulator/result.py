@@ -17,6 +17,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 from .checks import Checks
+from .stopping import Stopping
 from .kernels import transport as tk
 
 LEDGER_KEYS = ("R_specular", "R_diffuse", "T_unscattered", "T_diffuse", "escaped_other", "absorbed", "truncated")
@@ -89,6 +90,8 @@ class SimulationResult(BaseModel):
     elapsed_s: float
     checks: Checks | None = None
     """Energy-conservation and spectral-agreement checks (:mod:`simulator.checks`)."""
+    stopping: Stopping | None = None
+    """How the run ended: photons used, the target signal's relative error, why (:mod:`simulator.stopping`)."""
 
 
 @dataclass
@@ -111,6 +114,7 @@ class Tally:
     fl_emit: np.ndarray = field(init=False)
     fl_sq: np.ndarray = field(init=False)
     work: np.ndarray = field(init=False)
+    stopping: dict | None = None
 
     def __post_init__(self) -> None:
         nd, nb, nf = self.n_detectors, self.n_bins, self.n_fluorophores

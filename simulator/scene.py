@@ -398,6 +398,17 @@ def integrate_bins(xp: list[float], fp: list[float], edges: np.ndarray, *, times
     return np.diff(big), float(cum[-1])
 
 
+class Target(StrictModel):
+    """Which signal ``target_relative_error`` applies to (see :mod:`simulator.stopping`)."""
+
+    detector: str | None = None
+    """A detector's name; default: every detector (the largest relative error counts)."""
+    signal: Literal["total", "fluorescence"] = "total"
+    per_bin: bool = False
+    """Use the largest relative error of the bins in ``range_nm`` that have a signal, not the band total."""
+    range_nm: tuple[float, float] | None = None
+
+
 class Scene(StrictModel):
     """A complete simulation: geometry, medium, light, detectors, spectral grid and Monte Carlo settings."""
 
@@ -407,6 +418,14 @@ class Scene(StrictModel):
     detectors: Annotated[list[Detector], Field(max_length=64)] = []
     spectral_grid: SpectralGrid = SpectralGrid()
     photons: Annotated[int, Field(ge=1, le=MAX_PHOTONS)] = 100_000
+    """Photons (or paths) to run; with a target error or time budget, the cap of the run (default then 1e9)."""
+    target_relative_error: Annotated[float, Field(gt=0.0, lt=1.0)] | None = None
+    """Run until the ``target`` signal's relative standard error is at most this (simulator/stopping.py)."""
+    quality: Literal["quick", "standard", "reference"] | None = None
+    """A preset target: quick 3%, standard 1%, reference 0.3% relative error."""
+    target: Target = Target()
+    time_budget_s: Annotated[float, Field(gt=0.0, le=1e7)] | None = None
+    """Stop at the end of the batch that would pass this wall time (the result records the photons used)."""
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
     max_fluorescence_events: Annotated[int, Field(ge=0, le=10**9)] | None = None
     max_interactions_per_photon: Annotated[int, Field(ge=10, le=10**9)] = 10_000_000
@@ -437,7 +456,29 @@ class Scene(StrictModel):
         self._check_faces()
         self._check_spectra()
         self._check_estimator()
+        self._check_stopping()
         return self
+
+    def _check_stopping(self) -> None:
+        if self.quality is not None and self.target_relative_error is not None:
+            raise ValueError("give either 'quality' or 'target_relative_error', not both")
+        t = self.target
+        names = [d.name for d in self.detectors]
+        if t.detector is not None and t.detector not in names:
+            raise ValueError(f"target.detector: no detector named {t.detector!r} (detectors: {names})")
+        if (self.target_relative_error is not None or self.quality is not None) and not self.detectors:
+            raise ValueError("target_relative_error / quality: the scene has no detectors to measure the error on")
+        if t.range_nm is not None:
+            lo, hi = t.range_nm
+            grid = self.spectral_grid
+            if not lo <= hi:
+                raise ValueError("target.range_nm: the first wavelength must not exceed the second")
+            centres = grid.centres_nm
+            if not ((centres >= lo) & (centres <= hi)).any():
+                raise ValueError(f"target.range_nm: [{lo:g}, {hi:g}] holds no bin centre of spectral_grid "
+                                 f"({centres[0]:g}-{centres[-1]:g} nm)")
+            if not t.per_bin:
+                raise ValueError("target.range_nm applies to per_bin targets: set target.per_bin to true")
 
     def _check_estimator(self) -> None:
         if self.estimator != "path_fluorescence":

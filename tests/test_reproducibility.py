@@ -61,6 +61,7 @@ def _payload(result) -> dict:
     """Everything in a result that must be reproducible (drops timing and the thread count)."""
     d = result.model_dump()
     d.pop("elapsed_s")
+    d["stopping"].pop("elapsed_s")
     d["provenance"].pop("threads")
     return d
 

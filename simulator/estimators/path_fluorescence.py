@@ -16,7 +16,6 @@ carries nothing, and the whole budget goes to the light side.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 
 import numba
@@ -24,8 +23,10 @@ import numpy as np
 
 from ..kernels.path_fluorescence import run_path_chunks
 from ..lower import KernelInputs
-from ..seeding import chunk_sizes, chunk_states
-from .forward import BATCH_SECONDS, Progress
+from ..seeding import chunk_states
+from ..stopping import StoppingRule
+from .driver import run_batches
+from .forward import Progress
 
 TUBE_MEAN_FREE_PATHS = 1.0
 """Radius of the tube around each beam segment, in mean free paths at the excitation wavelength: a second
@@ -52,6 +53,7 @@ class PathTally:
     light_sq: np.ndarray = field(init=False)
     light_tsq: np.ndarray = field(init=False)
     work: np.ndarray = field(init=False)
+    stopping: dict | None = None
 
     def __post_init__(self) -> None:
         shape = (self.n_detectors, self.n_bins)
@@ -147,37 +149,40 @@ def scatters_at_source(ki: KernelInputs) -> bool:
     return bool(np.any(ki.interact_cdf[idx, 0] * ki.mu_t[idx] > 0))
 
 
+def path_error(tally: PathTally, rule: StoppingRule | None) -> float:
+    """Relative error of the stopping rule's signal (the path estimator's signal is the fluorescence)."""
+    if rule is None or tally.chunks == 0 or tally.n_detectors == 0:
+        return math.nan
+    mean, var, total_var = tally.mean_and_variance()
+    return rule.error(mean, np.sqrt(var), mean.sum(axis=1), np.sqrt(total_var))
+
+
 def run_path_fluorescence(scene, ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int,
-                          threads: int = 1, progress: Progress | None = None) -> PathTally:
-    """Run ``photons`` paths (both families, see the module docstring) and return the summed tallies."""
+                          threads: int = 1, progress: Progress | None = None,
+                          rule: StoppingRule | None = None) -> PathTally:
+    """Run ``photons`` paths (both families, see the module docstring; fewer under an adaptive ``rule``) and
+    return the summed tallies (the stopping record in ``tally.stopping``)."""
     nd, nb = ki.det_face.shape[0], ki.source_cdf.shape[0]
     pdf, cdf = emission_sampling(ki)
     etendue = etendue_factors(scene, ki)
     tube = tube_radii_cm(ki)
     detector_side = scatters_at_source(ki) and nd > 0
-    sizes = chunk_sizes(photons, chunk_photons)
     tally = PathTally(n_detectors=nd, n_bins=nb)
-    batch = max(1, 2 * threads)
-    first = 0
-    while first < sizes.size:
-        n = sizes[first:first + batch]
+
+    def run_batch(first: int, n: np.ndarray) -> None:
         if detector_side:
             n_adj = np.maximum(n // 2 // nd, 1)
-            n_light = n - n_adj * nd
+            n_light = np.maximum(n - n_adj * nd, 0)
         else:
             n_adj = np.zeros_like(n)
             n_light = n.copy()
         states = chunk_states(seed, first, n.size)
-        t0 = time.perf_counter()
         with numba.parallel_chunksize(1):
             raw = run_path_chunks(ki, states, np.ascontiguousarray(n_adj), np.ascontiguousarray(n_light), pdf, cdf,
                                   etendue, tube)
-        dt = time.perf_counter() - t0
         tally.add_chunks(raw, n_adj, n_light)
-        first += n.size
-        if progress is not None:
-            progress(int(sizes[:first].sum()), photons)
-        per_chunk = dt / n.size
-        wanted = int(BATCH_SECONDS / per_chunk) if per_chunk > 0 else 64 * threads
-        batch = max(threads, min(64 * threads, (wanted // threads) * threads, 2 * batch))
+
+    tally.stopping = run_batches(photons=photons, chunk_photons=chunk_photons, threads=threads,
+                                 max_batch=64 * threads, run_batch=run_batch, error=lambda: path_error(tally, rule),
+                                 rule=rule, progress=progress)
     return tally

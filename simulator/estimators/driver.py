@@ -1,0 +1,79 @@
+"""The chunk loop both estimators share: batches sized to about a second, checkpoints for adaptive stopping.
+
+Chunk ``c`` always has the same seed and size (``chunk_photons``, the last one the remainder of the cap), and
+tallies are added in chunk order, so a result depends on the chunks run, never on batch sizes or threads. An
+adaptive run (:mod:`simulator.stopping`) ends at a checkpoint (a chunk count computed from the tallies alone)
+or, with a time budget, after the batch that would overrun it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from ..stopping import StoppingRule
+
+BATCH_SECONDS = 1.0
+"""Target duration of one kernel call: the granularity of progress reports and cancellation."""
+
+
+def chunk_range(first: int, end: int, photons: int, chunk_photons: int) -> np.ndarray:
+    """Sizes of chunks ``first .. end - 1`` of a run of ``photons`` in chunks of ``chunk_photons``."""
+    sizes = np.full(end - first, chunk_photons, dtype=np.int64)
+    last = math.ceil(photons / chunk_photons) - 1
+    if first <= last < end:
+        sizes[last - first] = photons - last * chunk_photons
+    return sizes
+
+
+def run_batches(*, photons: int, chunk_photons: int, threads: int, max_batch: int,
+                run_batch: Callable[[int, np.ndarray], None], error: Callable[[], float],
+                rule: StoppingRule | None, batch_chunks: int | None = None,
+                progress: Callable[[int, int], None] | None = None) -> dict:
+    """Run chunks through ``run_batch(first, sizes)`` until the cap, a met target or the time budget.
+
+    Returns the stopping record (see :class:`simulator.stopping.Stopping`, less ``elapsed_s``).
+    """
+    t_start = time.perf_counter()
+    total_chunks = math.ceil(photons / chunk_photons)
+    adaptive = rule is not None and rule.adaptive
+    checkpoint = rule.next_checkpoint(0, math.inf, total_chunks) if adaptive else total_chunks
+    batch = batch_chunks or min(4 * threads, max_batch)
+    first, done_photons, checkpoints = 0, 0, 0
+    err = math.nan
+    reason = "photons"
+    while first < total_chunks:
+        end = min(first + batch, checkpoint)
+        sizes = chunk_range(first, end, photons, chunk_photons)
+        t0 = time.perf_counter()
+        run_batch(first, sizes)
+        dt = time.perf_counter() - t0
+        first = end
+        done_photons += int(sizes.sum())
+        if progress is not None:
+            progress(done_photons, photons if not adaptive else max(done_photons, min(
+                photons, checkpoint * chunk_photons)))
+        if adaptive:
+            if first == checkpoint and first < total_chunks:
+                checkpoints += 1
+                err = error()
+                if rule.target is not None and err <= rule.target:
+                    reason = "target_reached"
+                    break
+                checkpoint = rule.next_checkpoint(first, err, total_chunks)
+            if rule.time_budget_s is not None and time.perf_counter() - t_start + dt > rule.time_budget_s:
+                reason = "time_budget"
+                break
+        if batch_chunks:
+            continue
+        per_chunk = dt / sizes.size
+        wanted = int(BATCH_SECONDS / per_chunk) if per_chunk > 0 else max_batch
+        batch = max(threads, min(max_batch, (wanted // threads) * threads, 2 * batch))
+    err = error()
+    if adaptive and reason == "photons":
+        reason = "target_reached" if rule.target is not None and err <= rule.target else "photon_cap"
+    return {"reason": reason, "relative_error": err if math.isfinite(err) else None, "photons": done_photons, "photon_cap": photons,
+            "checkpoints": checkpoints}
