@@ -1,6 +1,7 @@
 """The ``fluorosim`` command line.
 
-``fluorosim simulate SCENE.json [--photons N] [--seed S] [--estimator E] [--threads T] [--output OUT.json]`` validates the scene,
+``fluorosim simulate SCENE.json [--photons N] [--seed S] [--estimator E] [--quality Q | --target-relative-error
+E] [--time-budget S] [--threads T] [--output OUT.json]`` validates the scene,
 runs it and writes the result as JSON (stdout without ``--output``); a progress bar appears on stderr once a run
 has taken more than a second. A bad scene exits with status 2 and one line per problem, naming the field.
 """
@@ -86,6 +87,11 @@ def simulate(
     seed: Annotated[int | None, typer.Option(help="Override the scene's seed.")] = None,
     estimator: Annotated[str | None, typer.Option(help="Override the scene's estimator: forward or "
                                                   "path_fluorescence (docs/estimators.md).")] = None,
+    quality: Annotated[str | None, typer.Option(help="Run to a preset relative error: quick (3%), standard (1%) "
+                                                "or reference (0.3%).")] = None,
+    target_relative_error: Annotated[float | None, typer.Option(help="Run until the detected signal's relative "
+                                                               "error is at most this.")] = None,
+    time_budget: Annotated[float | None, typer.Option(help="Stop after about this many seconds.")] = None,
     threads: Annotated[int | None, typer.Option(help="Numba threads (default: all cores); the result does "
                                                 "not depend on it.")] = None,
     output: Annotated[Path | None, typer.Option("--output", "-o", help="Write the result JSON here.")] = None,
@@ -99,6 +105,10 @@ def simulate(
         data["seed"] = seed
     if estimator is not None:
         data["estimator"] = estimator
+    for key, value in (("quality", quality), ("target_relative_error", target_relative_error),
+                       ("time_budget_s", time_budget)):
+        if value is not None:
+            data[key] = value
     try:
         model = Scene.model_validate(data)
     except ValidationError as exc:

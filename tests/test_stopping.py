@@ -130,3 +130,20 @@ def test_reported_error_covers_the_true_error_as_often_as_it_should():
 def test_bad_stopping_settings(change, message):
     with pytest.raises(ValueError, match=message):
         Scene.model_validate({**MCML, **change})
+
+
+def test_cli_quality_option(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from simulator.cli import app
+
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(MCML))
+    out = tmp_path / "r.json"
+    res = CliRunner().invoke(app, ["simulate", str(path), "--quality", "quick", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert json.loads(out.read_text())["stopping"]["reason"] == "target_reached"
+    res = CliRunner().invoke(app, ["simulate", str(path), "--quality", "perfect"])
+    assert res.exit_code == 2 and "quality" in res.output and "Traceback" not in res.output
