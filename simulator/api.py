@@ -25,6 +25,7 @@ from .result import (
     path_detector_spectra,
     work_per_photon,
 )
+from .planner import plan_scene
 from .scene import Scene
 from .stopping import Stopping, rule_for
 
@@ -167,12 +168,19 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
         scene = Scene.model_validate({**scene.model_dump(exclude_unset=True), **updates})
     t0 = time.perf_counter()
     ki = lower_scene(scene)
+    plan, changes = plan_scene(scene, ki)
+    user_scene = scene
+    if changes:
+        scene = Scene.model_validate({**scene.model_dump(exclude_unset=True), **changes})
+        ki = lower_scene(scene)
     previous = numba.get_num_threads()
     n_threads = previous if threads is None else int(threads)
     numba.set_num_threads(n_threads)
     try:
         if scene.estimator == "path_fluorescence":
             result = _simulate_path(scene, ki, n_threads, progress, t0)
+            result.provenance.scene_sha256 = scene_sha256(user_scene)
+            result.plan = plan
             result.checks = run_checks(scene, result, ki)
             return result
         rule = rule_for(scene)
@@ -192,9 +200,10 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
         fluorophores=fluorophore_tallies(tally, [f.name for f in scene.medium.fluorophores]),
         work=work_per_photon(tally),
         warnings=_warnings(scene, tally),
-        provenance=_provenance(scene, tally.photons, tally.chunks, n_threads),
+        provenance=_provenance(user_scene, tally.photons, tally.chunks, n_threads),
         elapsed_s=time.perf_counter() - t0,
         stopping=_stopping(rule, tally.stopping, time.perf_counter() - t0),
+        plan=plan,
     )
     result.checks = run_checks(scene, result, ki)
     return result

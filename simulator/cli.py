@@ -109,10 +109,14 @@ def simulate(
                        ("time_budget_s", time_budget)):
         if value is not None:
             data[key] = value
+    from spectra_db.migrate import DatabaseTooNew
+
     try:
         model = Scene.model_validate(data)
     except ValidationError as exc:
         fail(f"invalid scene {str(scene)!r}:", format_validation_error(exc))
+    except DatabaseTooNew as exc:
+        fail(str(exc))
     if threads is not None:
         import numba
 

@@ -17,6 +17,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 from .checks import Checks
+from .planner import Plan
 from .stopping import Stopping
 from .kernels import transport as tk
 
@@ -90,6 +91,8 @@ class SimulationResult(BaseModel):
     elapsed_s: float
     checks: Checks | None = None
     """Energy-conservation and spectral-agreement checks (:mod:`simulator.checks`)."""
+    plan: Plan | None = None
+    """Which physics the run modelled and what it left out (:mod:`simulator.planner`)."""
     stopping: Stopping | None = None
     """How the run ended: photons used, the target signal's relative error, why (:mod:`simulator.stopping`)."""
 

@@ -29,6 +29,16 @@ class ExcitationKind(str, Enum):
 
 
 def _repo():
+    """The repository, or a clean exit (status 2) when the database cannot be opened."""
+    from .migrate import DatabaseTooNew
+
+    try:
+        return _open_repo()
+    except DatabaseTooNew as exc:
+        fail(str(exc))
+
+
+def _open_repo():
     from .repository import SpectraRepository
 
     return SpectraRepository()

@@ -21,5 +21,33 @@ def alembic_config(engine: Engine) -> Config:
 
 
 def upgrade(engine: Engine, revision: str = "head") -> None:
-    """Migrate the database behind ``engine`` to ``revision``."""
-    command.upgrade(alembic_config(engine), revision)
+    """Migrate the database behind ``engine`` to ``revision``.
+
+    A database migrated by a newer fluorosim (a revision these migrations do not know) is refused with a clear
+    error instead of being touched: nothing already stored is changed.
+    """
+    from alembic.runtime.migration import MigrationContext
+    from alembic.script import ScriptDirectory
+
+    cfg = alembic_config(engine)
+    known = {s.revision for s in ScriptDirectory.from_config(cfg).walk_revisions()}
+    with engine.connect() as conn:
+        current = MigrationContext.configure(conn).get_current_heads()
+    unknown = [r for r in current if r not in known]
+    if unknown:
+        url = engine.url.render_as_string(hide_password=True)
+        raise DatabaseTooNew(
+            f"the spectra database at {url} is at revision {', '.join(unknown)}, newer than this fluorosim knows "
+            f"({', '.join(sorted(known))}): upgrade fluorosim, or set FLUOROSIM_DATABASE_URL to another database"
+        )
+    command.upgrade(cfg, revision)
+
+
+def _error_base():
+    from .repository import SpectraError
+
+    return SpectraError
+
+
+class DatabaseTooNew(_error_base()):
+    """The database was migrated by a newer fluorosim."""

@@ -636,3 +636,34 @@ def test_processes_creating_the_database_at_the_same_time_agree(tmp_path):
     with Session(engine) as session:
         assert session.scalar(select(func.count()).select_from(Record)) == len(listings[0])
     engine.dispose()
+
+
+def test_database_from_a_newer_fluorosim_is_refused_untouched(tmp_path, monkeypatch):
+    """A database at a revision these migrations do not know gives a clear error (CLI exit 2), and its rows stay."""
+    import sqlite3
+
+    from typer.testing import CliRunner
+
+    from simulator.cli import app
+    from spectra_db.engine import dispose_all, get_engine
+    from spectra_db.migrate import DatabaseTooNew
+
+    path = tmp_path / "newer.db"
+    url = f"sqlite:///{path}"
+    get_engine(url)
+    dispose_all()
+    con = sqlite3.connect(path)
+    rows = con.execute("select count(*) from records").fetchone()[0]
+    con.execute("update alembic_version set version_num = '9999'")
+    con.commit()
+    con.close()
+    with pytest.raises(DatabaseTooNew, match="revision 9999, newer than this fluorosim knows"):
+        get_engine(url)
+    dispose_all()
+    monkeypatch.setenv("FLUOROSIM_DATABASE_URL", url)
+    res = CliRunner().invoke(app, ["dyes", "list"])
+    assert res.exit_code == 2 and "newer than this fluorosim" in res.output and "Traceback" not in res.output
+    dispose_all()
+    con = sqlite3.connect(path)
+    assert con.execute("select count(*) from records").fetchone()[0] == rows
+    assert con.execute("select version_num from alembic_version").fetchone()[0] == "9999"

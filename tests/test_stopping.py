@@ -58,8 +58,9 @@ def test_explicit_photons_cap_an_adaptive_run():
 
 
 def test_time_budget_stops_the_run():
-    slow = {**MCML, "medium": {"absorption_per_cm": 0.01, "scattering_per_cm": 2000.0, "anisotropy": 0.9},
-            "geometry": {"kind": "slab", "thickness_cm": 1.0, "n_medium": 1.4}}
+    # ~4000 interactions per photon; 256-photon chunks keep each batch short even on a loaded machine
+    slow = {**MCML, "medium": {"absorption_per_cm": 0.01, "scattering_per_cm": 200.0, "anisotropy": 0.9},
+            "geometry": {"kind": "slab", "thickness_cm": 1.0, "n_medium": 1.4}, "chunk_photons": 256}
     r = simulate({**slow, "time_budget_s": 1.0}, seed=1)
     assert r.stopping.reason == "time_budget" and r.stopping.time_budget_s == 1.0
     assert 0 < r.stopping.photons < r.stopping.photon_cap

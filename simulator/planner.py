@@ -1,0 +1,174 @@
+"""The model planner: which physics a scene needs, decided before it runs, and reported as ``result.plan``.
+
+For every effect the plan says whether it is modelled, why, and, where it is left out, an estimate of the size of
+what was left out relative to the detected signal, against the run's target error. Shortcuts change only how a
+scene is computed, never what it means; each is tested against the full model (tests/test_planner.py).
+
+Decisions
+---------
+* **Fluorescence** is modelled when a fluorophore with a non-zero quantum yield absorbs at a source wavelength
+  (and ``max_fluorescence_events`` is not 0). Otherwise the run is elastic: no emission is ever sampled.
+* **Scattering** is modelled where mu_s > 0 at a used wavelength; without it every free path is an exact
+  Beer-Lambert flight to the next surface.
+* **Fresnel work** is done only at interfaces whose indices differ (an index-matched interface transmits
+  without a reflectance draw).
+* **Walls** (glass) are traced only where the scene has them.
+* **Reabsorption cascades** (a fluorescence photon absorbed by a fluorophore and re-emitted) are modelled unless
+  the scene leaves ``max_fluorescence_events`` unset, gives a target error, and the estimated share of the
+  detected fluorescence that cascades carry, ``2 x QY_max x P_reabs``, is below a quarter of the target error;
+  then the run stops at one fluorescence event (a reabsorbed photon is absorbed). ``P_reabs`` is the emitted
+  photon's probability of being absorbed by a fluorophore on its way out: the emission spectrum averaged over
+  ``mu_a,fl / mu_a (1 - exp(-mu_a L))`` over an escape path ``L`` (see :func:`reabsorption_probability`). It
+  is an order-of-magnitude estimate, chosen to err high, hence also the factors 2 and 1/4.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydantic import BaseModel
+
+from .stopping import QUALITY_TARGETS
+
+CASCADE_SAFETY = 2.0
+CASCADE_FRACTION_OF_TARGET = 0.25
+
+
+class PlanItem(BaseModel):
+    """One effect: modelled or not, why, and the estimated relative size of what was left out."""
+
+    effect: str
+    modelled: bool
+    reason: str
+    left_out_estimate: float | None = None
+    """Estimated share of the detected signal carried by what was left out (None when modelled)."""
+
+
+class Plan(BaseModel):
+    """What the run models (``result.plan``)."""
+
+    target_relative_error: float | None
+    items: list[PlanItem]
+    shortcuts: list[str]
+    """Scene changes the planner made (e.g. ``max_fluorescence_events: 1``)."""
+
+
+def _target(scene) -> float | None:
+    if scene.target_relative_error is not None:
+        return scene.target_relative_error
+    if scene.quality is not None:
+        return QUALITY_TARGETS[scene.quality]
+    return None
+
+
+def _source_indices(ki) -> np.ndarray:
+    if ki.source_line >= 0:
+        return np.array([ki.source_line])
+    return np.nonzero(np.diff(np.concatenate(([0.0], ki.source_cdf))) > 0)[0]
+
+
+def _sizes_cm(ki) -> tuple[float, float]:
+    """Half the smallest and the sum of the finite inner dimensions (inf, inf for none)."""
+    size = np.asarray(ki.inner_hi) - np.asarray(ki.inner_lo)
+    finite = size[np.isfinite(size)]
+    if not finite.size:
+        return math.inf, math.inf
+    return 0.5 * float(finite.min()), float(finite.sum())
+
+
+def reabsorption_probability(ki) -> float:
+    """P_reabs: the QY-weighted emission's probability of absorption by a fluorophore before it escapes.
+
+    Per emission bin, ``mu_a,fl / mu_a (1 - exp(-mu_a L))`` with ``mu_a`` all absorption and the escape path
+    ``L = S max(1, mu_s' h)``: ``S`` the sum of the inner dimensions (light guided by total internal reflection
+    crosses the medium several times), ``h`` half the smallest, ``mu_s' h`` the diffusive lengthening. In a slab
+    (infinite laterally) guided light never escapes: ``L`` is infinite there. An upper-side estimate on purpose.
+    """
+    nf = ki.quantum_yield.shape[0]
+    if nf == 0:
+        return 0.0
+    nb = ki.source_cdf.shape[0]
+    mu_t = ki.mu_t[:nb]
+    cdf = ki.interact_cdf[:nb]
+    mu_fl = mu_t * (cdf[:, 1 + nf] - cdf[:, 1])
+    mu_a = mu_t * (1.0 - cdf[:, 0])
+    mu_s_reduced = mu_t * cdf[:, 0] * (1.0 - ki.g[:nb])
+    h, total = _sizes_cm(ki)
+    length = total * np.maximum(1.0, mu_s_reduced * h) if math.isfinite(total) else np.full(nb, math.inf)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        p = np.where(mu_a > 0, mu_fl / np.where(mu_a > 0, mu_a, 1.0) * -np.expm1(-mu_a * length), 0.0)
+    f = np.diff(np.concatenate((np.zeros((nf, 1)), ki.emission_cdf), axis=1), axis=1)
+    w = f * ki.quantum_yield[:, None]
+    weight = w.sum()
+    return float((w.sum(axis=0) * p).sum() / weight) if weight > 0 else 0.0
+
+
+def plan_scene(scene, ki) -> tuple[Plan, dict]:
+    """The plan of a validated scene and its lowered inputs, and the scene changes its shortcuts make."""
+    target = _target(scene)
+    items: list[PlanItem] = []
+    changes: dict = {}
+    shortcuts: list[str] = []
+    nf = ki.quantum_yield.shape[0]
+    src = _source_indices(ki)
+    cdf = ki.interact_cdf
+    absorbs = np.zeros(nf, dtype=bool)
+    for i in range(nf):
+        absorbs[i] = bool(np.any(cdf[src, 2 + i] - cdf[src, 1 + i] > 0)) and ki.quantum_yield[i] > 0
+    fluorescence = bool(absorbs.any()) and ki.max_fluorescence_events != 0
+    if fluorescence:
+        items.append(PlanItem(effect="fluorescence", modelled=True,
+                              reason=f"{int(absorbs.sum())} fluorophore(s) absorb at the source wavelengths"))
+    else:
+        why = ("max_fluorescence_events is 0" if ki.max_fluorescence_events == 0 and nf
+               else "no fluorophore with a quantum yield absorbs at the source wavelengths" if nf
+               else "no fluorophores")
+        items.append(PlanItem(effect="fluorescence", modelled=False, reason=f"elastic run: {why}",
+                              left_out_estimate=0.0))
+    used = np.arange(ki.mu_t.shape[0])
+    scattering = bool(np.any(ki.mu_t[used] * cdf[used, 0] > 0))
+    items.append(PlanItem(effect="scattering", modelled=scattering,
+                          reason="mu_s > 0 at used wavelengths" if scattering
+                          else "mu_s = 0: every flight is an exact Beer-Lambert path to the next surface",
+                          left_out_estimate=None if scattering else 0.0))
+    if ki.has_walls:
+        items.append(PlanItem(effect="walls", modelled=True, reason=f"glass of index {ki.n_wall:g}"))
+    else:
+        items.append(PlanItem(effect="walls", modelled=False, reason="the scene has no walls or slides",
+                              left_out_estimate=0.0))
+    inner = ki.n_wall if ki.has_walls else ki.n_medium
+    faces = [2 * a + s for a in range(3) for s in range(2)] if not ki.slab else [4, 5]
+    matched_out = [f for f in faces if ki.n_out[f] == inner]
+    pairs = [f"ambient/{'glass' if ki.has_walls else 'medium'} at {len(faces) - len(matched_out)} of "
+             f"{len(faces)} faces"]
+    if ki.has_walls:
+        pairs.append("glass/medium" + (" (index-matched: no Fresnel work)" if ki.n_wall == ki.n_medium else ""))
+    all_matched = len(matched_out) == len(faces) and (not ki.has_walls or ki.n_wall == ki.n_medium)
+    items.append(PlanItem(effect="Fresnel reflection and refraction", modelled=not all_matched,
+                          reason=("every interface is index-matched: no Fresnel work" if all_matched
+                                  else "at " + "; ".join(pairs)),
+                          left_out_estimate=0.0 if all_matched else None))
+    if fluorescence:
+        p_re = reabsorption_probability(ki)
+        share = CASCADE_SAFETY * float(ki.quantum_yield.max()) * p_re
+        if ki.max_fluorescence_events == 1:
+            items.append(PlanItem(effect="reabsorption cascades", modelled=False,
+                                  reason="max_fluorescence_events is 1 (the scene's choice)",
+                                  left_out_estimate=share))
+        elif scene.max_fluorescence_events is None and target is not None and \
+                share < CASCADE_FRACTION_OF_TARGET * target:
+            changes["max_fluorescence_events"] = 1
+            shortcuts.append("max_fluorescence_events: 1 (reabsorption cascades negligible)")
+            items.append(PlanItem(effect="reabsorption cascades", modelled=False,
+                                  reason=(f"estimated share {share:.2g} of the fluorescence is below "
+                                          f"{CASCADE_FRACTION_OF_TARGET:g} x the target error {target:g}"),
+                                  left_out_estimate=share))
+        else:
+            reason = (f"estimated share {share:.2g} of the fluorescence" +
+                      (f" is not below {CASCADE_FRACTION_OF_TARGET:g} x the target error {target:g}"
+                       if target is not None else " (no target error: everything is modelled)"))
+            if scene.max_fluorescence_events is not None:
+                reason = f"max_fluorescence_events is {scene.max_fluorescence_events} (the scene's choice); " + reason
+            items.append(PlanItem(effect="reabsorption cascades", modelled=True, reason=reason))
+    return Plan(target_relative_error=target, items=items, shortcuts=shortcuts), changes
