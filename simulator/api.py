@@ -12,6 +12,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from .camera import camera_results
 from .checks import run_checks
 from .estimators.forward import Progress, run_forward
 from .lower import lower_scene
@@ -126,7 +127,7 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
         ledger_stderr=ledger_se,
         energy_ledger=energy,
         energy_ledger_stderr=energy_se,
-        detectors=detector_spectra(tally, [d.name for d in scene.detectors], centres, scene.spectral_grid.step_nm,
+        detectors=detector_spectra(tally, [d.name for d in scene.face_detectors], centres, scene.spectral_grid.step_nm,
                                    [f.name for f in scene.medium.fluorophores]),
         fluorophores=fluorophore_tallies(tally, [f.name for f in scene.medium.fluorophores]),
         work=work_per_photon(tally),
@@ -146,6 +147,7 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
         ),
         elapsed_s=time.perf_counter() - t0,
     )
+    result.cameras = camera_results(scene, ki, tally)
     result.checks = run_checks(scene, result, ki)
     return result
 

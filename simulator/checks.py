@@ -134,6 +134,11 @@ def energy_checks(scene, result, ki) -> list[Check]:
         out.append(Check(name=f"detector '{name}': detected energy <= emitted energy", passed=total <= 1 + N_SIGMA * err,
                          value=total, stderr=float(err), threshold=f"<= 1 + {N_SIGMA:g} sigma (fraction of the energy "
                                                                    "the light emitted)"))
+    for name, cam in getattr(result, "cameras", {}).items():
+        total, err = cam.energy_fraction, cam.energy_fraction_stderr
+        out.append(Check(name=f"camera '{name}': detected energy <= emitted energy", passed=total <= 1 + N_SIGMA * err,
+                         value=total, stderr=err, threshold=f"<= 1 + {N_SIGMA:g} sigma (fraction of the energy the "
+                                                            "light emitted)"))
     sl, sl_se = result.energy_ledger["stokes_loss"], result.energy_ledger_stderr["stokes_loss"]
     out.append(Check(name="Stokes loss is non-negative", passed=sl >= -N_SIGMA * sl_se, value=sl, stderr=sl_se,
                      threshold=f">= -{N_SIGMA:g} sigma"))
@@ -178,7 +183,7 @@ def spectral_checks(scene, result, ki, rng_seed: int) -> tuple[list[SpectralAgre
     mu_a = (ki.mu_t * (1.0 - ki.interact_cdf[:, 0]))[: wl.size]
     rng = np.random.default_rng(rng_seed)
     excitation_index = ki.source_line if ki.source_line >= 0 else int(np.searchsorted(ki.source_cdf, 0.5))
-    for det in scene.detectors:
+    for det in scene.face_detectors:
         spd = result.detectors[det.name]
         for i, f in enumerate(fls):
             per_nm = spd.fluorescence_by_fluorophore.get(f.name) if len(fls) > 1 else spd.fluorescence_photons_per_nm

@@ -121,3 +121,23 @@ def simulate(
             fail(f"cannot write {str(output)!r}: {exc.strerror or exc}")
         err.print(f"wrote {output} ({result.provenance.photons:,} photons in {result.elapsed_s:.2f} s)",
                   highlight=False)
+        for path in _write_camera_files(result, output):
+            err.print(f"wrote {path}", highlight=False)
+
+
+def _write_camera_files(result, output: Path) -> list[Path]:
+    """Each camera's arrays (.npz) and sRGB rendering (.png) next to ``output``: OUT.camera-NAME.npz/.png."""
+    import re
+
+    from .camera import camera_png
+
+    written = []
+    for name, cam in result.cameras.items():
+        safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
+        stem = f"{output.stem}.camera-{safe}"
+        try:
+            written.append(cam.save_npz(output.with_name(stem + ".npz")))
+            written.append(camera_png(cam, output.with_name(stem + ".png"))[0])
+        except OSError as exc:
+            fail(f"cannot write {str(output.with_name(stem))!r}.npz/.png: {exc.strerror or exc}")
+    return written

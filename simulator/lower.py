@@ -71,6 +71,15 @@ class KernelInputs(NamedTuple):
     max_fluorescence_events: int
     max_interactions: int
     max_interface_streak: int
+    cam_pos: np.ndarray  # (nc, 3) lens centre of each camera
+    cam_axis: np.ndarray  # (nc, 3) unit view axis (from the camera towards the scene)
+    cam_right: np.ndarray  # (nc, 3) unit image right
+    cam_up: np.ndarray  # (nc, 3) unit image up
+    cam_tan: np.ndarray  # (nc, 2) half-width and half-height of the image at unit distance
+    cam_lens_r2: np.ndarray  # (nc,) squared lens radius
+    cam_shape: np.ndarray  # (nc, 3) int64 width, height, spectral bands
+    cam_offset: np.ndarray  # (nc,) int64 first cell of each camera in the event code
+    cam_band: np.ndarray  # (nc, nb) int64 spectral band of each output bin
 
 
 def _coefficient(value: float | CoefficientSpectrum | AnisotropySpectrum | PowerLaw,
@@ -201,18 +210,42 @@ def lower_scene(scene: Scene) -> KernelInputs:
     src_dir /= np.linalg.norm(src_dir)
     su, sv = _basis(src_dir)
 
-    nd = len(scene.detectors)
+    faces = scene.face_detectors
+    nd = len(faces)
     det_face = np.zeros(nd, dtype=np.int64)
     det_centre = np.zeros((nd, 3))
     det_r2 = np.full(nd, inf)
     det_cos_min = np.zeros(nd)
-    for k, d in enumerate(scene.detectors):
+    for k, d in enumerate(faces):
         det_face[k] = scene.face_index(d.face)
         det_centre[k] = d.centre_cm or scene.default_face_centre(d.face)
         if d.aperture_radius_cm is not None:
             det_r2[k] = d.aperture_radius_cm**2
         det_cos_min[k] = 0.0 if d.acceptance_half_angle_deg >= 90.0 else math.cos(
             math.radians(d.acceptance_half_angle_deg))
+
+    cams = scene.cameras
+    nc = len(cams)
+    cam_pos = np.zeros((nc, 3))
+    cam_axis = np.zeros((nc, 3))
+    cam_right = np.zeros((nc, 3))
+    cam_up = np.zeros((nc, 3))
+    cam_tan = np.zeros((nc, 2))
+    cam_lens_r2 = np.zeros(nc)
+    cam_shape = np.zeros((nc, 3), dtype=np.int64)
+    cam_offset = np.zeros(nc, dtype=np.int64)
+    cam_band = np.zeros((nc, grid.n_bins), dtype=np.int64)
+    cells = 0
+    for k, cam in enumerate(cams):
+        cam_pos[k] = cam.position_cm
+        cam_axis[k], cam_right[k], cam_up[k] = cam.frame()
+        cam_tan[k] = cam.tan_half_fov()
+        cam_lens_r2[k] = cam.lens_radius_cm**2
+        per_band, band_edges = scene.camera_bands(cam)
+        cam_shape[k] = (cam.pixels[0], cam.pixels[1], band_edges.size - 1)
+        cam_offset[k] = cells
+        cells += int(np.prod(cam_shape[k]))
+        cam_band[k] = np.arange(grid.n_bins) // per_band
 
     max_fl = UNLIMITED if scene.max_fluorescence_events is None else scene.max_fluorescence_events
     c = np.ascontiguousarray
@@ -249,4 +282,13 @@ def lower_scene(scene: Scene) -> KernelInputs:
         max_fluorescence_events=int(max_fl),
         max_interactions=int(scene.max_interactions_per_photon),
         max_interface_streak=int(MAX_INTERFACE_STREAK),
+        cam_pos=c(cam_pos, dtype=np.float64),
+        cam_axis=c(cam_axis, dtype=np.float64),
+        cam_right=c(cam_right, dtype=np.float64),
+        cam_up=c(cam_up, dtype=np.float64),
+        cam_tan=c(cam_tan, dtype=np.float64),
+        cam_lens_r2=c(cam_lens_r2, dtype=np.float64),
+        cam_shape=c(cam_shape, dtype=np.int64),
+        cam_offset=c(cam_offset, dtype=np.int64),
+        cam_band=c(cam_band, dtype=np.int64),
     )

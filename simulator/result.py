@@ -16,8 +16,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
+from .camera import CameraResult
 from .checks import Checks
 from .kernels import transport as tk
+from .kernels.camera import add_camera_events
 
 LEDGER_KEYS = ("R_specular", "R_diffuse", "T_unscattered", "T_diffuse", "escaped_other", "absorbed", "truncated")
 """Photon fates in kernel order; with ``roulette`` (always 0: the forward estimator is analog) they sum to 1."""
@@ -89,6 +91,8 @@ class SimulationResult(BaseModel):
     elapsed_s: float
     checks: Checks | None = None
     """Energy-conservation and spectral-agreement checks (:mod:`simulator.checks`)."""
+    cameras: dict[str, CameraResult] = {}
+    """Camera images (:mod:`simulator.camera`): the summary is in the JSON dump, the image arrays are not."""
 
 
 @dataclass
@@ -98,6 +102,8 @@ class Tally:
     n_detectors: int
     n_bins: int
     n_fluorophores: int
+    camera_cells: int = 0
+    """Cells (pixels x bands, all cameras) of the camera images; ``cam_image`` holds 2 counts per cell."""
     photons: int = 0
     chunks: int = 0
     fates: np.ndarray = field(init=False)
@@ -111,6 +117,8 @@ class Tally:
     fl_emit: np.ndarray = field(init=False)
     fl_sq: np.ndarray = field(init=False)
     work: np.ndarray = field(init=False)
+    cam_image: np.ndarray = field(init=False)
+    """Camera counts by code ``2 * cell + fluoresced`` (int64, ``2 * camera_cells``)."""
 
     def __post_init__(self) -> None:
         nd, nb, nf = self.n_detectors, self.n_bins, self.n_fluorophores
@@ -125,6 +133,7 @@ class Tally:
         self.fl_emit = np.zeros(nf, dtype=np.int64)
         self.fl_sq = np.zeros((2, nf), dtype=np.int64)
         self.work = np.zeros(tk.N_WORK, dtype=np.int64)
+        self.cam_image = np.zeros(2 * self.camera_cells, dtype=np.int64)
 
     def add_chunks(self, raw: tuple, n_photons: np.ndarray) -> None:
         """Add the per-chunk output of :func:`~simulator.kernels.transport.run_chunks`.
@@ -132,7 +141,9 @@ class Tally:
         Integer tallies are exact in any order and are summed at once; float tallies are added one chunk at a
         time, in chunk order, so that their rounding does not depend on how chunks were batched.
         """
-        fates, energy, energy_sq, energy_xy, launched, det_count, det_fluor, fl_abs, fl_emit, fl_sq, work = raw
+        fates, energy, energy_sq, energy_xy, launched, det_count, det_fluor, fl_abs, fl_emit, fl_sq, work = raw[:11]
+        if self.camera_cells:
+            add_camera_events(self.cam_image, raw[11], raw[12])
         for total, part in ((self.fates, fates), (self.det_count, det_count), (self.det_fluor, det_fluor),
                             (self.fl_abs, fl_abs), (self.fl_emit, fl_emit), (self.fl_sq, fl_sq),
                             (self.work, work)):

@@ -165,7 +165,7 @@ def _number_or_table(value) -> str:
     return "number"
 
 
-UNION_TAGS = ("number", "spectrum", "power_law")
+UNION_TAGS = ("number", "spectrum", "power_law", "face_detector", "camera")
 """Tags of the number-or-spectrum unions; they appear in validation error locations and are dropped there."""
 
 CoefficientField = Annotated[
@@ -305,11 +305,89 @@ class Source(StrictModel):
 class Detector(StrictModel):
     """Counts photons leaving the outer surface of ``face`` inside a circular aperture and an acceptance cone."""
 
+    kind: Literal["face"] = Field("face", exclude=True)
+    """A face spectrometer (the default kind). Left out of dumps, so scene hashes of scenes without cameras are
+    those of the scenes before cameras existed, and a dumped scene reads back as the same scene."""
     name: Annotated[str, Field(min_length=1, max_length=200)]
     face: str
     aperture_radius_cm: Annotated[float, Field(gt=0.0, le=1e6)] | None = None
     acceptance_half_angle_deg: Annotated[float, Field(gt=0.0, le=90.0)] = 90.0
     centre_cm: FacePoint | None = None
+
+
+MAX_CAMERA_PIXELS_PER_SIDE = 1024
+MAX_CAMERA_CELLS = 2**22
+"""Largest pixels x spectral bands of one camera image (4 194 304: 2 x 32 MiB of integer counts)."""
+MAX_CAMERAS = 8
+MAX_CAMERA_EVENTS_PER_CHUNK = 2**22
+"""Largest ``chunk_photons`` x number of cameras: the kernel holds one event slot per photon and camera per chunk."""
+
+
+def _unit(v: tuple[float, ...]) -> tuple[float, float, float]:
+    n = math.sqrt(sum(c * c for c in v))
+    return tuple(c / n for c in v)
+
+
+class CameraDetector(StrictModel):
+    """A thin-lens camera focused on the scene's outer surfaces; records a spectral image (forward estimator).
+
+    A photon leaving the outer surface at ``p`` in direction ``d`` is recorded when its straight ray in the ambient
+    medium crosses the lens: the disk of radius ``lens_radius_cm`` centred on ``position_cm``, perpendicular to the
+    view axis (``look_at_cm - position_cm``). Its pixel is the perspective projection of ``p`` through the lens
+    centre (the image of ``p`` for a lens focused on ``p``: the surfaces are in focus at any distance). ``fov_deg``
+    is the full horizontal field of view; the vertical one follows from the pixel aspect (square pixels).
+    ``up`` (default +z, or +y when the view axis is along z) fixes the image's vertical. Spectra are recorded in
+    bands of ``band_nm`` (rounded to a whole number of grid bins, at least one).
+    """
+
+    kind: Literal["camera"]
+    name: Annotated[str, Field(min_length=1, max_length=200)]
+    position_cm: Vector3
+    look_at_cm: Vector3
+    fov_deg: Annotated[float, Field(gt=0.0, lt=180.0)]
+    pixels: tuple[Annotated[int, Field(ge=1, le=MAX_CAMERA_PIXELS_PER_SIDE)],
+                  Annotated[int, Field(ge=1, le=MAX_CAMERA_PIXELS_PER_SIDE)]]
+    """Image width and height in pixels."""
+    lens_radius_cm: Annotated[float, Field(gt=0.0, le=1e3)] = 0.5
+    up: Vector3 | None = None
+    band_nm: Annotated[float, Field(gt=0.0, le=1e5)] = 10.0
+
+    @model_validator(mode="after")
+    def _axes(self):
+        axis = tuple(b - a for a, b in zip(self.position_cm, self.look_at_cm))
+        if not math.sqrt(sum(c * c for c in axis)) > 1e-9:
+            raise ValueError("look_at_cm must differ from position_cm (they define the view axis)")
+        if self.up is not None:
+            if not math.sqrt(sum(c * c for c in self.up)) > 1e-12:
+                raise ValueError("up must be a non-zero vector")
+            a, u = _unit(axis), _unit(self.up)
+            if abs(sum(x * y for x, y in zip(a, u))) > 1.0 - 1e-9:
+                raise ValueError("up must not be parallel to the view axis (look_at_cm - position_cm)")
+        return self
+
+    def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Unit view axis (towards ``look_at_cm``), image right and image up vectors (right-handed)."""
+        axis = np.asarray(_unit(tuple(b - a for a, b in zip(self.position_cm, self.look_at_cm))))
+        if self.up is not None:
+            up = np.asarray(_unit(self.up))
+        else:
+            up = np.array([0.0, 0.0, 1.0]) if abs(axis[2]) < 1.0 - 1e-9 else np.array([0.0, 1.0, 0.0])
+        right = np.cross(axis, up)
+        right /= np.linalg.norm(right)
+        return axis, right, np.cross(right, axis)
+
+    def tan_half_fov(self) -> tuple[float, float]:
+        """Half-widths of the image in the plane at unit distance: horizontal, vertical."""
+        tx = math.tan(math.radians(0.5 * self.fov_deg))
+        return tx, tx * self.pixels[1] / self.pixels[0]
+
+
+AnyDetector = Annotated[
+    Annotated[Detector, Tag("face_detector")] | Annotated[CameraDetector, Tag("camera")],
+    Discriminator(lambda v: "camera" if (v.get("kind") if isinstance(v, dict) else getattr(v, "kind", None))
+                  == "camera" else "face_detector"),
+]
+"""A face spectrometer (``kind`` "face", the default when ``kind`` is absent) or a camera (``kind`` "camera")."""
 
 
 class SpectralGrid(StrictModel):
@@ -404,7 +482,7 @@ class Scene(StrictModel):
     geometry: Geometry
     medium: Medium = Medium()
     source: Source
-    detectors: Annotated[list[Detector], Field(max_length=64)] = []
+    detectors: Annotated[list[AnyDetector], Field(max_length=64)] = []
     spectral_grid: SpectralGrid = SpectralGrid()
     photons: Annotated[int, Field(ge=1, le=MAX_PHOTONS)] = 100_000
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
@@ -433,7 +511,68 @@ class Scene(StrictModel):
                              "solvent whose refractive index is in the database")
         self._check_faces()
         self._check_spectra()
+        self._check_cameras()
         return self
+
+    @property
+    def face_detectors(self) -> list[Detector]:
+        """The face spectrometers, in scene order (the kernel's detector index)."""
+        return [d for d in self.detectors if d.kind == "face"]
+
+    @property
+    def cameras(self) -> list[CameraDetector]:
+        """The cameras, in scene order (the kernel's camera index)."""
+        return [d for d in self.detectors if d.kind == "camera"]
+
+    def outer_box_cm(self) -> tuple[np.ndarray, np.ndarray]:
+        """Low and high corners of the outer surface (walls or slides included; +-inf for a slab's lateral axes)."""
+        g = self.geometry
+        if g.kind == "slab":
+            ts = g.slides.thickness_cm if g.slides else 0.0
+            return np.array([-math.inf, -math.inf, -ts]), np.array([math.inf, math.inf, g.thickness_cm + ts])
+        half = 0.5 * np.asarray(g.inner_size_cm, dtype=float) + g.wall_thickness_cm
+        return -half, half
+
+    def camera_bands(self, camera: CameraDetector) -> tuple[int, np.ndarray]:
+        """Grid bins per band and the band edges (nm) of ``camera``'s spectral image (the last band may be short)."""
+        grid = self.spectral_grid
+        per_band = max(1, round(camera.band_nm / grid.step_nm))
+        n_bands = -(-grid.n_bins // per_band)
+        idx = np.minimum(per_band * np.arange(n_bands + 1), grid.n_bins)
+        return per_band, grid.edges_nm[idx]
+
+    def _check_cameras(self) -> None:
+        cams = self.cameras
+        if not cams:
+            return
+        if len(cams) > MAX_CAMERAS:
+            raise ValueError(f"detectors: at most {MAX_CAMERAS} cameras are allowed (got {len(cams)})")
+        if self.chunk_photons * len(cams) > MAX_CAMERA_EVENTS_PER_CHUNK:
+            raise ValueError(
+                f"chunk_photons: with {len(cams)} camera(s), chunk_photons x cameras must be <= "
+                f"{MAX_CAMERA_EVENTS_PER_CHUNK} (got {self.chunk_photons})"
+            )
+        lo, hi = self.outer_box_cm()
+        for i, cam in enumerate(self.detectors):
+            if cam.kind != "camera":
+                continue
+            pos = np.asarray(cam.position_cm, dtype=float)
+            gap = np.maximum(np.maximum(lo - pos, pos - hi), 0.0)
+            dist = float(np.sqrt(np.sum(np.where(np.isfinite(gap), gap, 0.0) ** 2)))
+            if not dist > cam.lens_radius_cm:
+                where = "inside" if dist == 0.0 else f"{dist:g} cm from"
+                raise ValueError(
+                    f"detectors.{i}.position_cm {list(cam.position_cm)} is {where} the {self.geometry.kind}'s outer "
+                    f"surface; the lens (lens_radius_cm {cam.lens_radius_cm:g}) must lie outside it, farther than "
+                    "its radius"
+                )
+            _, edges = self.camera_bands(cam)
+            cells = cam.pixels[0] * cam.pixels[1] * (edges.size - 1)
+            if cells > MAX_CAMERA_CELLS:
+                raise ValueError(
+                    f"detectors.{i}: pixels {cam.pixels[0]} x {cam.pixels[1]} x {edges.size - 1} spectral bands = "
+                    f"{cells} cells; at most {MAX_CAMERA_CELLS} are allowed (fewer pixels or a wider band_nm)"
+                )
 
     def face_index(self, face: str) -> int:
         """Kernel face code 0..5 (-x, +x, -y, +y, -z, +z) of a face name."""
@@ -508,6 +647,8 @@ class Scene(StrictModel):
         if dup:
             raise ValueError(f"detectors: names must be unique; repeated: {sorted(dup)}")
         for i, det in enumerate(self.detectors):
+            if det.kind != "face":
+                continue
             if det.face not in faces:
                 raise ValueError(
                     f"detectors.{i}.face '{det.face}' is not a face of a {self.geometry.kind}; use one of {list(faces)}"

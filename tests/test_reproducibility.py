@@ -156,7 +156,7 @@ def test_longer_run_extends_shorter_run_chunk_by_chunk():
     long = run_forward(ki, photons=2 * n, seed=scene.seed, chunk_photons=CHUNK, batch_chunks=7)
     sizes = chunk_sizes(n, CHUNK)
     tail = run_chunks(ki, chunk_states(scene.seed, 10, 10), sizes)
-    fates, energy, _, _, launched, det_count, det_fluor, fl_abs, fl_emit, _, work = tail
+    fates, energy, _, _, _, det_count, det_fluor, fl_abs, fl_emit, _, work = tail[:11]
     assert np.array_equal(long.fates - short.fates, fates.sum(axis=0))
     assert np.array_equal(long.det_count - short.det_count, det_count.sum(axis=0))
     assert np.array_equal(long.det_fluor - short.det_fluor, det_fluor.sum(axis=0))  # (detector, fluorophore, bin)

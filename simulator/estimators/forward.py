@@ -47,9 +47,11 @@ def run_forward(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int
         ``progress(done, total)`` after each batch.
     """
     sizes = chunk_sizes(photons, chunk_photons)
+    cells = int(sum(int(np.prod(s)) for s in ki.cam_shape))
     tally = Tally(n_detectors=ki.det_face.shape[0], n_bins=ki.source_cdf.shape[0],
-                  n_fluorophores=ki.quantum_yield.shape[0])
-    bytes_per_chunk = 16 * max(1, ki.det_face.shape[0]) * ki.source_cdf.shape[0] + 1024
+                  n_fluorophores=ki.quantum_yield.shape[0], camera_cells=cells)
+    bytes_per_chunk = (16 * max(1, ki.det_face.shape[0]) * ki.source_cdf.shape[0] + 1024
+                       + 8 * chunk_photons * ki.cam_pos.shape[0])
     max_batch = max(threads, min(64 * threads, MAX_BATCH_BYTES // bytes_per_chunk))
     batch = batch_chunks or min(4 * threads, max_batch)
     first = 0

@@ -150,17 +150,18 @@ def _interface(d, axis, n1, n2, state):
 
 @njit(**JIT)
 def _run_chunk(ki, state, n_photons, fates, energy, energy_sq, energy_xy, launched, det_count, det_fluor,
-               fl_abs, fl_emit, fl_sq, work):
+               fl_abs, fl_emit, fl_sq, work, cam_events, cam_n):
     """Trace one chunk into private tallies, then add them to this chunk's output rows once.
 
     The output rows of neighbouring chunks share cache lines; adding into them photon by photon from two threads
-    made the threads invalidate each other's caches (a 2-thread run could be slower than 1 thread).
+    made the threads invalidate each other's caches (a 2-thread run could be slower than 1 thread). Camera events
+    are rare (one per photon that reaches a lens) and go straight into this chunk's own event row.
     """
     own = (np.zeros_like(fates), np.zeros_like(energy), np.zeros_like(energy_sq), np.zeros_like(energy_xy),
            np.zeros_like(launched), np.zeros_like(det_count), np.zeros_like(det_fluor), np.zeros_like(fl_abs),
            np.zeros_like(fl_emit), np.zeros_like(fl_sq), np.zeros_like(work))
     _trace_photons(ki, state, n_photons, own[0], own[1], own[2], own[3], own[4], own[5], own[6], own[7], own[8],
-                   own[9], own[10])
+                   own[9], own[10], cam_events, cam_n)
     fates += own[0]
     energy += own[1]
     energy_sq += own[2]
@@ -176,10 +177,15 @@ def _run_chunk(ki, state, n_photons, fates, energy, energy_sq, energy_xy, launch
 
 @njit(**JIT)
 def _trace_photons(ki, state, n_photons, fates, energy, energy_sq, energy_xy, launched, det_count, det_fluor,
-                   fl_abs, fl_emit, fl_sq, work):
-    """Trace ``n_photons`` photons with generator ``state``, adding to the given tallies (in place)."""
+                   fl_abs, fl_emit, fl_sq, work, cam_events, cam_n):
+    """Trace ``n_photons`` photons with generator ``state``, adding to the given tallies (in place).
+
+    A photon that reaches a camera's lens appends one event code to ``cam_events`` (``cam_n[0]`` counts them):
+    ``2 * (cam_offset + (row * width + column) * bands + band) + fluoresced``.
+    """
     nf = ki.quantum_yield.shape[0]
     nd = ki.det_face.shape[0]
+    nc = ki.cam_pos.shape[0]
     p = np.empty(3)
     d = np.empty(3)
     photon_abs = np.zeros(nf, dtype=np.int64)
@@ -359,6 +365,36 @@ def _trace_photons(ki, state, n_photons, fates, energy, energy_sq, energy_xy, la
                     det_count[k, b] += 1
                     if fluoresced:
                         det_fluor[k, last_emitter, b] += 1
+            for k in range(nc):
+                # the straight ray p + t d (t > 0) in the ambient medium must cross the lens disk
+                den = d[0] * ki.cam_axis[k, 0] + d[1] * ki.cam_axis[k, 1] + d[2] * ki.cam_axis[k, 2]
+                if den >= 0.0:
+                    continue  # not travelling towards the camera's plane
+                q0 = p[0] - ki.cam_pos[k, 0]
+                q1 = p[1] - ki.cam_pos[k, 1]
+                q2 = p[2] - ki.cam_pos[k, 2]
+                depth = q0 * ki.cam_axis[k, 0] + q1 * ki.cam_axis[k, 1] + q2 * ki.cam_axis[k, 2]
+                if depth <= 0.0:
+                    continue  # the exit point is behind the lens
+                t = -depth / den
+                h0 = q0 + t * d[0]
+                h1 = q1 + t * d[1]
+                h2 = q2 + t * d[2]
+                if h0 * h0 + h1 * h1 + h2 * h2 > ki.cam_lens_r2[k]:
+                    continue
+                # pixel: perspective projection of the exit point through the lens centre
+                xs = (q0 * ki.cam_right[k, 0] + q1 * ki.cam_right[k, 1] + q2 * ki.cam_right[k, 2]) / (
+                    depth * ki.cam_tan[k, 0])
+                ys = (q0 * ki.cam_up[k, 0] + q1 * ki.cam_up[k, 1] + q2 * ki.cam_up[k, 2]) / (depth * ki.cam_tan[k, 1])
+                if not (abs(xs) < 1.0 and abs(ys) < 1.0):
+                    continue
+                width = ki.cam_shape[k, 0]
+                height = ki.cam_shape[k, 1]
+                col = min(int(0.5 * (xs + 1.0) * width), width - 1)
+                row = min(int(0.5 * (1.0 - ys) * height), height - 1)
+                cell = ki.cam_offset[k] + (row * width + col) * ki.cam_shape[k, 2] + ki.cam_band[k, b]
+                cam_events[cam_n[0]] = 2 * cell + (1 if fluoresced else 0)
+                cam_n[0] += 1
         fates[fate] += 1
         energy[fate] += x
         energy_sq[fate] += x * x
@@ -397,8 +433,10 @@ def run_chunks(ki, states, n_photons):
     tuple of ndarray
         Per-chunk tallies, each with leading dimension ``n_chunks``: fates (n, N_FATES + 1; the last column counts
         photons that fluoresced), energy, energy_sq, energy_xy (n, N_ENERGY), launched (n, 2), det_count and
-        det_fluor (n, nd, max(nf, 1), nb: by the fluorophore that emitted last), fl_abs, fl_emit (n, nf), fl_sq (n, 2, nf), work (n, N_WORK). Because a chunk's
-        result depends only on its state and photon count, the tallies are identical at any thread count.
+        det_fluor (n, nd, max(nf, 1), nb: by the fluorophore that emitted last), fl_abs, fl_emit (n, nf), fl_sq (n, 2, nf), work (n, N_WORK), and the camera events
+        cam_events (n, max photons per chunk x cameras; codes in photon order, see ``_trace_photons``) with their
+        number per chunk cam_n (n, 1). Because a chunk's result depends only on its state and photon count, the
+        tallies are identical at any thread count.
     """
     n = states.shape[0]
     nd = ki.det_face.shape[0]
@@ -415,8 +453,14 @@ def run_chunks(ki, states, n_photons):
     fl_emit = np.zeros((n, nf), dtype=np.int64)
     fl_sq = np.zeros((n, 2, nf), dtype=np.int64)
     work = np.zeros((n, N_WORK), dtype=np.int64)
+    nc = ki.cam_pos.shape[0]
+    # a photon escapes once and reaches each lens at most once
+    slots = n_photons.max() * nc if n > 0 and nc > 0 else 0
+    cam_events = np.zeros((n, slots), dtype=np.int64)
+    cam_n = np.zeros((n, 1), dtype=np.int64)
     for c in prange(n):
         state = states[c].copy()
         _run_chunk(ki, state, n_photons[c], fates[c], energy[c], energy_sq[c], energy_xy[c], launched[c],
-                   det_count[c], det_fluor[c], fl_abs[c], fl_emit[c], fl_sq[c], work[c])
-    return fates, energy, energy_sq, energy_xy, launched, det_count, det_fluor, fl_abs, fl_emit, fl_sq, work
+                   det_count[c], det_fluor[c], fl_abs[c], fl_emit[c], fl_sq[c], work[c], cam_events[c], cam_n[c])
+    return (fates, energy, energy_sq, energy_xy, launched, det_count, det_fluor, fl_abs, fl_emit, fl_sq, work,
+            cam_events, cam_n)

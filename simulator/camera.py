@@ -1,0 +1,268 @@
+"""Camera images: integer counts per pixel and band, turned into radiance, CIE 1931 XYZ and sRGB.
+
+The camera (:class:`simulator.scene.CameraDetector`) is a thin lens focused on the scene's outer surfaces; the
+forward kernel counts, per pixel and spectral band, the photons that leave the outer surface and whose straight
+ray crosses the lens disk, in the pixel that holds the perspective projection of their exit point through the lens
+centre. This module turns the counts into physical units.
+
+Units
+-----
+*Counts* are photons per pixel per band (integers, summed over the run). *Spectral radiance* (per watt of source
+power) is
+
+    L(pixel, band) = sum over counts of (photon energy / mean launched photon energy) / (N * G * dlambda)
+
+in W sr^-1 m^-2 nm^-1 per W emitted by the light, with N the launched photons, dlambda the band width and G the
+pixel's étendue between the lens and the scene, in the ambient medium:
+
+    G = A_lens * integral over the pixel of cos(theta) dOmega = A_lens * integral dx dy / (1 + x^2 + y^2)^2
+
+(x, y the image-plane coordinates at unit distance from the lens; the integral is done in closed form, and is
+exact for a lens small compared with its distance to the scene). A count's photon energy is taken at its band's
+centre for fluorescence and for a spectral source, and at the exact line for elastic light of a line source (so
+10 nm bands move a fluorescence photon's energy by at most +-1% at 500 nm; the mean error is far smaller).
+
+*CIE 1931 XYZ* are the radiance weighted by the 2-degree colour-matching functions (colour-science's
+``MSDS_CMFS['CIE 1931 2 Degree Standard Observer']``, integrated over each band of their linear interpolant):
+X = sum_b L_b int_b xbar(lambda) dlambda, in W sr^-1 m^-2 per W of source; 683 lm/W x Y is the luminance in
+cd m^-2 per W of source.
+
+*sRGB*: an exposure factor k scales XYZ so that the 99th percentile of Y over the lit pixels (Y > 0) of all the
+images being exposed together maps to Y = 1 (brighter pixels clip), then ``colour.XYZ_to_sRGB`` (D65, the sRGB
+transfer function) and clipping to [0, 1]; monochromatic colours outside the sRGB gamut clip too. The factor is
+returned and written into the PNG's text chunks.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from .scene import integrate_bins
+
+LUMINOUS_EFFICACY_LM_PER_W = 683.0
+EXPOSURE_PERCENTILE = 99.0
+CMFS_NAME = "CIE 1931 2 Degree Standard Observer"
+
+
+class CameraResult(BaseModel):
+    """One camera's image: a small summary (in the JSON dump) and the arrays (left out of it; see ``save_npz``)."""
+
+    model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True)
+
+    name: str
+    pixels: tuple[int, int]
+    """Width, height."""
+    position_cm: tuple[float, float, float]
+    look_at_cm: tuple[float, float, float]
+    fov_deg: float
+    lens_radius_cm: float
+    tan_half_fov: tuple[float, float]
+    """Half-width and half-height of the image at unit distance from the lens."""
+    band_edges_nm: list[float]
+    launched_photons: int
+    photons_per_nm: list[float]
+    """Image-summed photons per nm per launched photon, per band."""
+    photons_per_nm_stderr: list[float]
+    fluorescence_photons_per_nm: list[float]
+    fluorescence_photons_per_nm_stderr: list[float]
+    total: float
+    """Photons recorded anywhere in the image per launched photon."""
+    total_stderr: float
+    fluorescence_total: float
+    fluorescence_total_stderr: float
+    energy_fraction: float
+    """Energy recorded by the camera as a fraction of the energy the light emitted."""
+    energy_fraction_stderr: float
+    counts: np.ndarray | None = Field(None, exclude=True, repr=False)
+    """(height, width, bands) int64: all photons (row 0 at the top of the image)."""
+    fluorescence_counts: np.ndarray | None = Field(None, exclude=True, repr=False)
+    """(height, width, bands) int64: photons that fluoresced."""
+    energy_per_count: np.ndarray | None = Field(None, exclude=True, repr=False)
+    """(2, bands): energy of an elastic (row 0) and a fluorescence (row 1) count, in launched mean photon energies."""
+    xyz: np.ndarray | None = Field(None, exclude=True, repr=False)
+    """(height, width, 3) CIE 1931 XYZ of all light, W sr^-1 m^-2 per W of source."""
+    fluorescence_xyz: np.ndarray | None = Field(None, exclude=True, repr=False)
+    """(height, width, 3) CIE 1931 XYZ of the fluorescence alone."""
+
+    # ------------------------------------------------------------------ derived quantities
+    @property
+    def band_widths_nm(self) -> np.ndarray:
+        """Width of each band (nm)."""
+        return np.diff(np.asarray(self.band_edges_nm))
+
+    @property
+    def band_centres_nm(self) -> np.ndarray:
+        """Centre of each band (nm)."""
+        e = np.asarray(self.band_edges_nm)
+        return 0.5 * (e[1:] + e[:-1])
+
+    def etendue_cm2_sr(self) -> np.ndarray:
+        """(height, width) étendue of each pixel between the lens and the scene, cm^2 sr."""
+        return pixel_etendue_cm2_sr(self.tan_half_fov, self.pixels, self.lens_radius_cm)
+
+    def spectral_radiance(self, fluorescence_only: bool = False) -> np.ndarray:
+        """(height, width, bands) spectral radiance, W sr^-1 m^-2 nm^-1 per W of source power."""
+        if self.counts is None:
+            raise ValueError(f"camera '{self.name}': the image arrays are not loaded (results read from JSON carry "
+                             "only the summary; load the .npz)")
+        fl = self.fluorescence_counts.astype(float)
+        energy = fl * self.energy_per_count[1]
+        if not fluorescence_only:
+            energy = energy + (self.counts - self.fluorescence_counts) * self.energy_per_count[0]
+        g_m2 = self.etendue_cm2_sr() * 1e-4
+        return energy / (self.launched_photons * g_m2[:, :, None] * self.band_widths_nm[None, None, :])
+
+    def save_npz(self, path: str | Path) -> Path:
+        """Write the image arrays and band edges to ``path`` (numpy .npz; keys as the attribute names)."""
+        path = Path(path)
+        np.savez_compressed(path, counts=self.counts, fluorescence_counts=self.fluorescence_counts,
+                            band_edges_nm=np.asarray(self.band_edges_nm), xyz=self.xyz,
+                            fluorescence_xyz=self.fluorescence_xyz, etendue_cm2_sr=self.etendue_cm2_sr(),
+                            energy_per_count=self.energy_per_count, launched_photons=self.launched_photons)
+        return path
+
+
+def pixel_etendue_cm2_sr(tan_half: tuple[float, float], pixels: tuple[int, int], lens_radius_cm: float
+                         ) -> np.ndarray:
+    """(height, width) étendue A_lens * integral of dx dy / (1 + x^2 + y^2)^2 over each pixel (cm^2 sr).
+
+    The integral over [0, X] x [0, Y] is (X / 2a) atan(Y / a) + (Y / 2b) atan(X / b), a = sqrt(1 + X^2),
+    b = sqrt(1 + Y^2) (odd in X and in Y), so each pixel is four corner terms.
+    """
+    w, h = pixels
+    xs = tan_half[0] * np.linspace(-1.0, 1.0, w + 1)
+    ys = tan_half[1] * np.linspace(1.0, -1.0, h + 1)  # row 0 at the top
+    x, y = np.meshgrid(xs, ys)
+    a = np.sqrt(1.0 + x * x)
+    b = np.sqrt(1.0 + y * y)
+    f = 0.5 * (x / a * np.arctan(y / a) + y / b * np.arctan(x / b))
+    per_pixel = -(f[1:, 1:] - f[1:, :-1] - f[:-1, 1:] + f[:-1, :-1])  # y decreases with the row
+    return math.pi * lens_radius_cm**2 * per_pixel
+
+
+def cmf_band_integrals(band_edges_nm: np.ndarray) -> np.ndarray:
+    """(bands, 3) integrals of the CIE 1931 2-degree xbar, ybar, zbar over each band (nm)."""
+    import colour
+
+    cmfs = colour.MSDS_CMFS[CMFS_NAME]
+    wl = np.asarray(cmfs.wavelengths, dtype=float)
+    values = np.asarray(cmfs.values, dtype=float)
+    return np.stack([integrate_bins(wl, values[:, i], np.asarray(band_edges_nm, dtype=float))[0]
+                     for i in range(3)], axis=1)
+
+
+def radiance_to_xyz(radiance: np.ndarray, band_edges_nm: np.ndarray) -> np.ndarray:
+    """(..., 3) CIE XYZ of a spectral radiance (..., bands) given per nm over the bands."""
+    return radiance @ cmf_band_integrals(band_edges_nm)
+
+
+def exposure_factor(xyz_images: list[np.ndarray], percentile: float = EXPOSURE_PERCENTILE) -> float:
+    """Factor that maps the ``percentile`` of Y over the lit pixels of all ``xyz_images`` to 1 (1.0 if none lit)."""
+    ys = np.concatenate([np.asarray(im)[..., 1].ravel() for im in xyz_images])
+    lit = ys[ys > 0]
+    if lit.size == 0:
+        return 1.0
+    level = float(np.percentile(lit, percentile))
+    return 1.0 / level if level > 0 else 1.0
+
+
+def xyz_to_srgb(xyz: np.ndarray, factor: float) -> np.ndarray:
+    """Exposed, display-encoded sRGB in [0, 1]: ``colour.XYZ_to_sRGB(factor * xyz)``, clipped."""
+    import colour
+
+    rgb = colour.XYZ_to_sRGB(np.asarray(xyz, dtype=float) * factor)
+    return np.clip(np.nan_to_num(rgb, nan=0.0), 0.0, 1.0)
+
+
+def write_png(path: str | Path, srgb: np.ndarray, text: dict[str, str] | None = None) -> Path:
+    """Write an (height, width, 3) sRGB image in [0, 1] as an 8-bit PNG with ``text`` in its tEXt chunks."""
+    from PIL import Image
+    from PIL.PngImagePlugin import PngInfo
+
+    path = Path(path)
+    info = PngInfo()
+    for k, v in (text or {}).items():
+        info.add_text(k, v)
+    Image.fromarray(np.round(np.clip(srgb, 0.0, 1.0) * 255.0).astype(np.uint8), mode="RGB").save(path, pnginfo=info)
+    return path
+
+
+def camera_png(camera: CameraResult, path: str | Path, *, fluorescence_only: bool = False,
+               factor: float | None = None) -> tuple[Path, float]:
+    """Write ``camera``'s sRGB rendering to ``path``; returns the path and the exposure factor used.
+
+    The exposure (unless ``factor`` is given) maps the 99th percentile of the image's luminance over its lit
+    pixels to 1; the factor, its definition and the units of XYZ are written into the PNG's text chunks.
+    """
+    xyz = camera.fluorescence_xyz if fluorescence_only else camera.xyz
+    if factor is None:
+        factor = exposure_factor([xyz])
+    srgb = xyz_to_srgb(xyz, factor)
+    text = {
+        "Software": "fluorosim",
+        "Title": f"camera '{camera.name}' ({'fluorescence only' if fluorescence_only else 'all light'})",
+        "exposure_factor": f"{factor:.6g}",
+        "exposure": (f"sRGB = XYZ_to_sRGB(k * XYZ), k = {factor:.6g} per (W sr^-1 m^-2 per W of source); k maps the "
+                     f"{EXPOSURE_PERCENTILE:g}th percentile of luminance Y over the lit pixels to 1"),
+        "photons": str(camera.launched_photons),
+    }
+    return write_png(path, srgb, text), factor
+
+
+def camera_results(scene, ki, tally) -> dict[str, CameraResult]:
+    """Per-camera results of a forward run: the summary, the count images, and XYZ (needs colour-science)."""
+    cams = scene.cameras
+    if not cams:
+        return {}
+    from .result import binomial_stderr
+
+    n = tally.photons
+    image = tally.cam_image
+    # mean launched photon energy (units of hc / 1 nm) and the energy of a count in each output bin
+    if ki.source_line >= 0:
+        e0 = float(ki.inv_wavelength[ki.source_line])
+    else:
+        p = np.diff(np.concatenate(([0.0], ki.source_cdf)))
+        e0 = float((p * ki.inv_wavelength[: p.size]).sum())
+    out = {}
+    for k, cam in enumerate(cams):
+        w, h, nb = (int(v) for v in ki.cam_shape[k])
+        cells = w * h * nb
+        start = int(ki.cam_offset[k])
+        block = image[2 * start: 2 * (start + cells)].reshape(h, w, nb, 2)
+        fl = np.ascontiguousarray(block[..., 1])
+        total = np.ascontiguousarray(block[..., 0] + block[..., 1])
+        _, edges = scene.camera_bands(cam)
+        centres = 0.5 * (edges[1:] + edges[:-1])
+        widths = np.diff(edges)
+        epc = np.empty((2, nb))
+        epc[1] = (1.0 / centres) / e0
+        epc[0] = (ki.inv_wavelength[ki.source_line] / e0) if ki.source_line >= 0 else epc[1]
+        band_total = total.sum(axis=(0, 1))
+        band_fl = fl.sum(axis=(0, 1))
+        band_el = band_total - band_fl
+        energy = (band_el * epc[0] + band_fl * epc[1]).sum() / n
+        energy_sq = (band_el * epc[0] ** 2 + band_fl * epc[1] ** 2).sum() / n
+        energy_se = math.sqrt(max(energy_sq - energy * energy, 0.0) / max(n - 1, 1))
+        res = CameraResult(
+            name=cam.name, pixels=(w, h), position_cm=cam.position_cm, look_at_cm=cam.look_at_cm,
+            fov_deg=cam.fov_deg, lens_radius_cm=cam.lens_radius_cm, tan_half_fov=cam.tan_half_fov(),
+            band_edges_nm=[float(x) for x in edges], launched_photons=n,
+            photons_per_nm=(band_total / n / widths).tolist(),
+            photons_per_nm_stderr=(binomial_stderr(band_total, n) / widths).tolist(),
+            fluorescence_photons_per_nm=(band_fl / n / widths).tolist(),
+            fluorescence_photons_per_nm_stderr=(binomial_stderr(band_fl, n) / widths).tolist(),
+            total=float(band_total.sum() / n), total_stderr=float(binomial_stderr(band_total.sum(), n)),
+            fluorescence_total=float(band_fl.sum() / n),
+            fluorescence_total_stderr=float(binomial_stderr(band_fl.sum(), n)),
+            energy_fraction=float(energy), energy_fraction_stderr=energy_se,
+            counts=total, fluorescence_counts=fl, energy_per_count=epc,
+        )
+        res.xyz = radiance_to_xyz(res.spectral_radiance(), edges)
+        res.fluorescence_xyz = radiance_to_xyz(res.spectral_radiance(fluorescence_only=True), edges)
+        out[cam.name] = res
+    return out
