@@ -141,3 +141,54 @@ def _write_camera_files(result, output: Path) -> list[Path]:
         except OSError as exc:
             fail(f"cannot write {str(output.with_name(stem))!r}.npz/.png: {exc.strerror or exc}")
     return written
+
+
+@app.command()
+def reproduce(
+    name: Annotated[str, typer.Argument(help="The experiment: abdellah2017.")],
+    out: Annotated[Path, typer.Option("--out", help="Output folder (created).")] = Path("abdellah2017"),
+    quality: Annotated[str, typer.Option(help="quick (minutes), standard or reference: photons per scene.")] = "quick",
+    estimator: Annotated[str, typer.Option(help="The scenes' estimator.")] = "forward",
+    threads: Annotated[int | None, typer.Option(help="Numba threads (default: all cores); the result does not "
+                                                "depend on it.")] = None,
+    test_quality: Annotated[bool, typer.Option(hidden=True, help="Tiny photon counts (the test suite).")] = False,
+) -> None:
+    """Reproduce a published experiment: writes figure2.png, figure3.png, summary.json and report.md into --out."""
+    from .reproduce import REPRODUCTIONS
+
+    if name not in REPRODUCTIONS:
+        fail(f"unknown experiment {name!r}; use one of {', '.join(REPRODUCTIONS)}")
+    from .reproduce import abdellah2017 as mod
+
+    if quality not in mod.QUALITIES:
+        fail(f"--quality must be one of {', '.join(mod.QUALITIES)} (got {quality!r})")
+    if estimator not in mod.estimators():
+        fail(f"--estimator must be one of {', '.join(mod.estimators())} (got {estimator!r})")
+    if threads is not None:
+        import numba
+
+        if not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
+            fail(f"--threads must be between 1 and {numba.config.NUMBA_NUM_THREADS} (got {threads})")
+    if out.exists() and not out.is_dir():
+        fail(f"--out {str(out)!r} exists and is not a folder")
+    q = mod.TEST_QUALITY if test_quality else mod.QUALITIES[quality]
+    t0 = time.perf_counter()
+
+    def progress(i: int, n: int, label: str) -> None:
+        err.print(f"[{i + 1}/{n}] {label} ({time.perf_counter() - t0:.0f} s)", highlight=False)
+
+    try:
+        summary = mod.reproduce(out, q, estimator=estimator, threads=threads, progress=progress)
+    except OSError as exc:
+        fail(f"cannot write into {str(out)!r}: {exc.strerror or exc}")
+    err.print(f"wrote {out}/figure2.png, figure3.png, summary.json, report.md in {summary['wall_time_s']:.0f} s; "
+              f"energy test {'passed' if summary['energy_test']['passed'] else 'FAILED'}", highlight=False)
+    for dye, rows in summary["spectral_agreement"].items():
+        a = rows.get(f"{mod.MAIN_CONCENTRATION_M:g}")
+        if a is not None:
+            err.print(f"  {dye} {mod.MAIN_CONCENTRATION_M:g} M, side: spectral angle {a['spectral_angle_deg']:.1f} deg, "
+                      f"centroid shift {a['centroid_shift_nm']:+.1f} +- {a['centroid_shift_nm_stderr']:.1f} nm "
+                      f"(ballistic inner-filter estimate {a['expected_centroid_shift_nm']:+.1f} nm)", highlight=False)
+        else:
+            err.print(f"  {dye} {mod.MAIN_CONCENTRATION_M:g} M, side: too few fluorescence photons to assess",
+                      highlight=False)

@@ -1,0 +1,628 @@
+"""``fluorosim reproduce abdellah2017``: the GFP/RFP cuvette experiment of Abdellah et al. 2017 (Figs. 2 and 3).
+
+Abdellah, Bilgili, Eilemann, Markram & Schürmann, "A Physically Plausible Model for Rendering Highly Scattering
+Fluorescent Participating Media", arXiv:1706.03024 (2017), render two cuvettes of a highly scattering solution
+holding a fluorescent protein at 0.06 mol/L, EGFP excited at 460 nm and an RFP at 520 nm (Fig. 2), and compare the
+normalised detected spectra with the proteins' emission spectra (Fig. 3). Here:
+
+* **Cuvettes**: 1 x 1 x 4 cm of liquid in glass walls 0.125 cm thick (n 1.5) in air; water (refractive index
+  and absorption from the spectra database: Segelstein 1981, chosen because it covers the whole 400-800 nm grid).
+* **Dyes** from the spectra database by id: ``egfp`` (FPbase; 55 900 M^-1 cm^-1 at 488 nm, QY 0.60) and
+  ``mcherry`` (the RFP with measured spectra here; FPbase; 72 000 M^-1 cm^-1 at 587 nm, QY 0.22), at 0.06 mol/L
+  and in a series down to the dilute limit (6e-3 ... 6e-6 mol/L).
+* **Scattering**: an Intralipid suspension of lipid volume fraction 1 % (Intralipid-10 % diluted ten-fold), with
+  van Staveren et al.'s Mie fit (Appl. Opt. 30:4507, 1991), as coded in Virtual Photonics' VTS
+  (``IntralipidScatterer``: mu_s = VF * 2.54e9 * lambda^-2.4 mm^-1, g = 1.1 - 5.8e-4 lambda, lambda in nm):
+  mu_s = 84.6 cm^-1 at 500 nm (power law, exponent 2.4), g from 0.868 at 400 nm to 0.636 at 800 nm (0.833 at
+  460 nm, 0.798 at 520 nm). Why: mu_s' = mu_s (1 - g) of about 14-17 cm^-1 over the emission bands is
+  tissue-like and makes the 1 cm cuvette about 15 transport mean free paths across, i.e. "highly scattering",
+  while the walk of a photon stays short enough for a five-minute quick run.
+* **Light**: a collimated top-hat beam of radius 0.1 cm entering the centre of the "-x" face, at the excitation
+  line; ``max_fluorescence_events`` 1 (the paper's single-event model: re-absorbed fluorescence is lost).
+* **Detectors**: the standard right-angle fluorescence geometry, a 0.3 cm-radius aperture centred on the "+y"
+  face ("side", every direction accepted); the whole entry face ("front", front-face geometry) for contrast; and,
+  with the forward estimator, a camera 15 cm away, 35 degrees round from "+y" towards the entry side and
+  12 degrees up, lens radius 2.5 cm, focused on the cuvette's surfaces (:mod:`simulator.camera`).
+
+The three steps are :func:`build_cases` (scenes), :func:`run_cases` (simulations) and :func:`write_outputs`
+(figure2.png, figure3.png, summary.json, report.md); :func:`reproduce` runs them in turn.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import time
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+PAPER = ("Abdellah, Bilgili, Eilemann, Markram & Schürmann, 'A Physically Plausible Model for Rendering Highly "
+         "Scattering Fluorescent Participating Media', arXiv:1706.03024 (2017)")
+DYES = {
+    "egfp": {"label": "EGFP", "excitation_nm": 460.0},
+    "mcherry": {"label": "mCherry", "excitation_nm": 520.0},
+}
+MAIN_CONCENTRATION_M = 0.06
+CONCENTRATIONS_M = (0.06, 6e-3, 6e-4, 6e-5, 6e-6, 6e-7, 6e-8)
+RENDER_DILUTE_M = 6e-5
+"""The second concentration figure 2 renders (absorbance about 2 over 1 cm at the excitation)."""
+GRID = {"start_nm": 400.0, "stop_nm": 800.0, "step_nm": 1.0}
+INNER_SIZE_CM = (1.0, 1.0, 4.0)
+WALL_CM = 0.125
+N_WALL = 1.5
+BEAM_RADIUS_CM = 0.1
+SIDE_APERTURE_CM = 0.3
+LIPID_VOLUME_FRACTION = 0.01
+CAMERA_DISTANCE_CM = 15.0
+CAMERA_AZIMUTH_DEG = 35.0
+CAMERA_ELEVATION_DEG = 12.0
+CAMERA_LENS_CM = 2.5
+CAMERA_TAN_HALF_WIDTH = 0.0733  # +-1.1 cm at 15 cm
+BASE_SEED = 2017
+
+
+@dataclass(frozen=True)
+class Quality:
+    """Photons per scene and camera resolution of a quality level."""
+
+    name: str
+    photons_main: int
+    """Photons of each 0.06 mol/L scene (the ones the camera renders)."""
+    photons_series: int
+    """Photons of each other scene of the concentration series."""
+    pixels: tuple[int, int]
+    """Camera width x height."""
+
+
+QUALITIES = {
+    "quick": Quality("quick", 10_000_000, 2_000_000, (50, 110)),
+    "standard": Quality("standard", 100_000_000, 20_000_000, (100, 220)),
+    "reference": Quality("reference", 1_000_000_000, 200_000_000, (200, 440)),
+}
+TEST_QUALITY = Quality("test", 4_000, 2_000, (10, 22))
+"""A tiny run for the test suite (``--test-quality``, hidden): the same scenes with few photons."""
+
+
+@dataclass
+class Case:
+    """One simulation of the reproduction: a dye at a concentration, and its scene (a dict, validated later)."""
+
+    dye: str
+    concentration_M: float
+    scene: dict
+    main: bool
+
+    @property
+    def label(self) -> str:
+        """E.g. 'EGFP 0.06 M'."""
+        return f"{DYES[self.dye]['label']} {self.concentration_M:g} M"
+
+
+def estimators() -> tuple[str, ...]:
+    """Estimators the scene model accepts (its ``estimator`` field)."""
+    from ..scene import Scene
+
+    return typing.get_args(Scene.model_fields["estimator"].annotation)
+
+
+def intralipid(volume_fraction: float = LIPID_VOLUME_FRACTION) -> dict:
+    """Scattering and anisotropy of an Intralipid suspension (van Staveren et al. 1991, as coded in VTS).
+
+    mu_s = VF * 2.54e9 * lambda^-2.4 in mm^-1 (lambda in nm), written as a power law in cm^-1 at 500 nm; g =
+    1.1 - 5.8e-4 lambda, linear, so two points at the grid's ends give it exactly.
+    """
+    mus_500_per_cm = 10.0 * volume_fraction * 2.54e9 * 500.0 ** -2.4
+    ends = [GRID["start_nm"], GRID["stop_nm"]]
+    return {
+        "scattering_per_cm": {"at_500nm_per_cm": mus_500_per_cm, "power": 2.4},
+        "anisotropy": {"wavelength_nm": ends, "values": [1.1 - 5.8e-4 * w for w in ends]},
+    }
+
+
+def camera(pixels: tuple[int, int]) -> dict:
+    """The camera detector of every scene (see the module docstring)."""
+    az, el = math.radians(CAMERA_AZIMUTH_DEG), math.radians(CAMERA_ELEVATION_DEG)
+    d = CAMERA_DISTANCE_CM
+    position = [-d * math.sin(az) * math.cos(el), d * math.cos(az) * math.cos(el), d * math.sin(el)]
+    return {"kind": "camera", "name": "camera", "position_cm": position, "look_at_cm": [0.0, 0.0, 0.0],
+            "fov_deg": 2.0 * math.degrees(math.atan(CAMERA_TAN_HALF_WIDTH)), "pixels": list(pixels),
+            "lens_radius_cm": CAMERA_LENS_CM, "band_nm": 10.0}
+
+
+TAIL_FIT_NM = 20.0
+"""Width of the end of a measured extinction spectrum that the exponential tail is fitted to."""
+
+
+def extinction_tail(dye: str) -> dict | None:
+    """An exponential extrapolation of ``dye``'s extinction beyond its measured range, where it emits there.
+
+    mCherry's measured excitation spectrum ends at 650 nm while still falling by half every ~5 nm, and its emission
+    runs to 800 nm: taken as 0 beyond 650 nm (the database's rule), a concentrated sample would show a step at
+    650 nm in its detected spectrum. The tail is ``eps(end) * exp(-(lambda - end) / tau)``, with ``tau`` fitted to
+    ln(eps) over the last ``TAIL_FIT_NM`` nm of the measurement. Returns None when the dye emits nothing beyond
+    its measured extinction or the extinction does not decay there; else ``{"end_nm", "tau_nm",
+    "epsilon_end_per_M_per_cm", "wavelength_nm", "per_M_per_cm"}`` on the grid's edges and centres beyond ``end``.
+    """
+    from ..scene import Scene
+
+    probe = Scene.model_validate(scene_for(dye, 1e-6, 1, 0, pixels=None, tail=False))
+    rec = next(r for r in probe.records_used if r["field"] == "medium.fluorophores.0.extinction")
+    end = float(rec["range_nm"][1])
+    f = probe.medium.fluorophores[0]
+    emission_beyond = any(w > end and v > 0 for w, v in zip(f.emission.wavelength_nm, f.emission.relative))
+    if end >= GRID["stop_nm"] or not emission_beyond:
+        return None
+    w = np.asarray(f.extinction.wavelength_nm)
+    e = np.asarray(f.extinction.per_M_per_cm)
+    fit = (w >= end - TAIL_FIT_NM) & (w <= end) & (e > 0)
+    if fit.sum() < 3:
+        return None
+    slope = float(np.polyfit(w[fit], np.log(e[fit]), 1)[0])
+    if not slope < 0:
+        return None
+    eps_end = float(np.interp(end, w, e))
+    grid_w = np.arange(math.floor(end) + 1.0, GRID["stop_nm"] + 1.0, GRID["step_nm"] / 2.0)
+    grid_w = grid_w[grid_w <= GRID["stop_nm"] + 0.5 * GRID["step_nm"]]
+    return {"end_nm": end, "tau_nm": -1.0 / slope, "epsilon_end_per_M_per_cm": eps_end,
+            "wavelength_nm": grid_w.tolist(), "per_M_per_cm": (eps_end * np.exp(slope * (grid_w - end))).tolist()}
+
+
+def _tail_absorption(tail: dict, concentration_M: float) -> dict:
+    """The tail as a background absorption spectrum (cm^-1) covering the whole grid (0 up to the measured end)."""
+    lo = GRID["start_nm"] - 0.5 * GRID["step_nm"]
+    w = [lo, tail["end_nm"], *tail["wavelength_nm"]]
+    v = [0.0, 0.0, *(math.log(10.0) * concentration_M * e for e in tail["per_M_per_cm"])]
+    return {"wavelength_nm": w, "values": v}
+
+
+def scene_for(dye: str, concentration_M: float, photons: int, seed: int, *, pixels: tuple[int, int] | None,
+              estimator: str = "forward", max_fluorescence_events: int | None = 1, tail: bool = True) -> dict:
+    """The scene of one cuvette: ``dye`` at ``concentration_M`` in the scattering solution.
+
+    ``pixels`` None leaves the camera out (it needs the forward estimator). With ``tail``, the dye's extinction
+    beyond its measured range (:func:`extinction_tail`) is added as background absorption: with at most one
+    fluorescence event per photon (``max_fluorescence_events`` 1, the default here) a re-absorbed fluorescence
+    photon is lost whether the dye or the background absorbs it, and the excitation lines lie inside the measured
+    ranges, so this is the dye's tail exactly; with cascades it would not be (the scene builder refuses).
+    """
+    medium_extra = {}
+    if tail:
+        t = extinction_tail(dye)
+        if t is not None:
+            if max_fluorescence_events != 1:
+                raise ValueError("the extinction tail is modelled as background absorption, exact only with "
+                                 "max_fluorescence_events = 1")
+            medium_extra["absorption_per_cm"] = _tail_absorption(t, concentration_M)
+    detectors = [
+        {"name": "side", "face": "+y", "aperture_radius_cm": SIDE_APERTURE_CM},
+        {"name": "side_face", "face": "+y"},
+        {"name": "front", "face": "-x"},
+    ]
+    if pixels is not None:
+        detectors.append(camera(pixels))
+    return {
+        "geometry": {"kind": "cuvette", "inner_size_cm": list(INNER_SIZE_CM), "wall_thickness_cm": WALL_CM,
+                     "n_wall": N_WALL, "n_outside": 1.0},
+        "medium": {"solvent": "water", "solvent_absorption_variant": "segelstein_1981", **intralipid(),
+                   **medium_extra, "fluorophores": [{"dye": dye, "concentration_M": concentration_M}]},
+        "source": {"kind": "beam", "radius_cm": BEAM_RADIUS_CM, "wavelength_nm": DYES[dye]["excitation_nm"]},
+        "detectors": detectors,
+        "spectral_grid": dict(GRID),
+        "photons": int(photons),
+        "seed": int(seed),
+        "max_fluorescence_events": max_fluorescence_events,
+        "estimator": estimator,
+    }
+
+
+def build_cases(quality: Quality, estimator: str = "forward",
+                concentrations: tuple[float, ...] = CONCENTRATIONS_M) -> list[Case]:
+    """The scenes: per dye, the 0.06 mol/L cuvette (camera included with the forward estimator) and the series."""
+    if estimator not in estimators():
+        raise ValueError(f"estimator must be one of {list(estimators())} (got {estimator!r})")
+    cases = []
+    seed = BASE_SEED
+    for dye in DYES:
+        for c in concentrations:
+            main = c == MAIN_CONCENTRATION_M
+            pixels = quality.pixels if estimator == "forward" else None
+            photons = quality.photons_main if main else quality.photons_series
+            cases.append(Case(dye, c, scene_for(dye, c, photons, seed, pixels=pixels, estimator=estimator), main))
+            seed += 1
+    return cases
+
+
+def run_cases(cases: list[Case], *, threads: int | None = None, progress=None) -> list:
+    """Simulate every case (``progress(case_index, n_cases, label)`` before each); returns the results in order."""
+    from ..api import simulate
+
+    results = []
+    for i, case in enumerate(cases):
+        if progress is not None:
+            progress(i, len(cases), case.label)
+        results.append(simulate(case.scene, threads=threads))
+    return results
+
+
+# ---------------------------------------------------------------------------------------------- outputs
+MIN_FIT_COUNTS = 5
+"""Bins with fewer detected fluorescence photons are left out of the effective path length fit."""
+
+
+def effective_path_length(counts: np.ndarray, emission: np.ndarray, mu_a_per_cm: np.ndarray) -> dict | None:
+    """Fit ln(detected / emitted shape) = a - mu_a(lambda) L over the bins: the mean reabsorption path length.
+
+    To first order in the absorption (the first cumulant of the path-length distribution), light detected after
+    paths of length L is attenuated by exp(-mu_a(lambda) <L>), so the ratio of the detected fluorescence to the
+    emission spectrum falls linearly in mu_a with slope -<L>. Weighted least squares (weights: the counts, the
+    inverse Poisson variance of ln(counts)) over bins with at least ``MIN_FIT_COUNTS`` counts and emission above
+    1e-3 of its peak; the standard error is scaled by the reduced chi-square when that exceeds 1.
+
+    Returns ``{"L_cm", "L_cm_stderr", "bins", "reduced_chi2"}`` or None (fewer than 5 usable bins, or no spread in
+    mu_a to fit).
+    """
+    e = emission / emission.sum()
+    use = (counts >= MIN_FIT_COUNTS) & (e > 1e-3 * e.max())
+    if use.sum() < 5 or np.ptp(mu_a_per_cm[use]) <= 0:
+        return None
+    y = np.log(counts[use] / (counts.sum() * e[use]))
+    x = mu_a_per_cm[use]
+    w = counts[use].astype(float)
+    design = np.stack([np.ones_like(x), -x], axis=1)
+    cov = np.linalg.inv(design.T @ (design * w[:, None]))
+    beta = cov @ (design.T @ (w * y))
+    resid = y - design @ beta
+    dof = max(int(use.sum()) - 2, 1)
+    red = float(np.sum(w * resid**2) / dof)
+    return {"L_cm": float(beta[1]), "L_cm_stderr": float(math.sqrt(cov[1, 1] * max(red, 1.0))),
+            "bins": int(use.sum()), "reduced_chi2": red}
+
+
+def _path_lengths(case: Case, result) -> dict:
+    from ..lower import lower_scene
+    from ..scene import Scene
+
+    scene = Scene.model_validate(case.scene)
+    ki = lower_scene(scene)
+    nb = scene.spectral_grid.n_bins
+    mu_a = (ki.mu_t * (1.0 - ki.interact_cdf[:, 0]))[:nb]
+    emission = np.diff(np.concatenate(([0.0], ki.emission_cdf[0])))
+    step = scene.spectral_grid.step_nm
+    out = {}
+    for name, det in result.detectors.items():
+        counts = np.rint(np.asarray(det.fluorescence_photons_per_nm) * result.provenance.photons * step)
+        out[name] = effective_path_length(counts, emission, mu_a)
+    return out
+
+
+def _agreement(result, detector: str) -> dict | None:
+    for s in result.checks.spectral:
+        if s.detector == detector:
+            return {k: v for k, v in s.model_dump().items() if k not in ("detector", "fluorophore")}
+    return None
+
+
+def _case_summary(case: Case, result) -> dict:
+    from ..scene import Scene
+
+    scene = Scene.model_validate(case.scene)
+    energy = [c.model_dump() for c in result.checks.energy]
+    out = {
+        "dye": case.dye,
+        "label": DYES[case.dye]["label"],
+        "concentration_M": case.concentration_M,
+        "excitation_nm": DYES[case.dye]["excitation_nm"],
+        "absorbance_at_excitation_per_cm": float(
+            scene.medium.fluorophores[0].extinction.at(np.array([DYES[case.dye]["excitation_nm"]]), outside=0.0)[0]
+            * case.concentration_M),
+        "photons": result.provenance.photons,
+        "seed": result.provenance.seed,
+        "elapsed_s": result.elapsed_s,
+        "scene_sha256": result.provenance.scene_sha256,
+        "ledger": result.ledger,
+        "energy_ledger": result.energy_ledger,
+        "energy_checks": energy,
+        "energy_passed": all(c["passed"] for c in energy),
+        "fluorescence_emitted_per_photon": result.fluorophores[scene.medium.fluorophores[0].name].emitted,
+        "detectors": {},
+        "warnings": result.warnings,
+    }
+    paths = _path_lengths(case, result)
+    for name, det in result.detectors.items():
+        out["detectors"][name] = {
+            "total": det.total, "total_stderr": det.total_stderr,
+            "fluorescence_total": det.fluorescence_total, "fluorescence_total_stderr": det.fluorescence_total_stderr,
+            "spectral_agreement": _agreement(result, name),
+            "effective_path_length": paths[name],
+        }
+    for name, cam in result.cameras.items():
+        out["camera"] = {"name": name, "pixels": list(cam.pixels), "total": cam.total,
+                         "fluorescence_total": cam.fluorescence_total, "energy_fraction": cam.energy_fraction,
+                         "counts": int(cam.counts.sum()), "fluorescence_counts": int(cam.fluorescence_counts.sum())}
+    return out
+
+
+def _figure2(path: Path, cases: list[Case], results: list) -> dict:
+    """The rendering: the two cuvettes side by side at 0.06 mol/L, and at the render's dilute concentration.
+
+    Rows: 0.06 M (all light: at this concentration the camera sees fluorescence only), RENDER_DILUTE_M all light
+    (scattered excitation and fluorescence), RENDER_DILUTE_M fluorescence only (an ideal emission filter). One
+    exposure per row, shared by both cuvettes so that their brightness compares.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..camera import EXPOSURE_PERCENTILE, exposure_factor, xyz_to_srgb
+
+    by_key = {(c.dye, c.concentration_M): r for c, r in zip(cases, results)}
+    rows = [(MAIN_CONCENTRATION_M, "xyz", "all light"), (RENDER_DILUTE_M, "xyz", "all light"),
+            (RENDER_DILUTE_M, "fluorescence_xyz", "fluorescence only (emission filter)")]
+    rows = [r for r in rows if all((d, r[0]) in by_key for d in DYES)]
+    info: dict = {"percentile": EXPOSURE_PERCENTILE, "rows": []}
+    fig, axes = plt.subplots(len(rows), len(DYES), figsize=(2.4 * len(DYES) + 0.6, 4.1 * len(rows)),
+                             squeeze=False)
+    cams = {k: r.cameras.get("camera") for k, r in by_key.items()}
+    if any(c is None for c in cams.values()):
+        for ax in axes.ravel():
+            ax.axis("off")
+        fig.text(0.5, 0.5, "camera images are recorded by the forward estimator only", ha="center")
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        info["note"] = "no camera images (estimator other than forward)"
+        return info
+    for i, (conc, attr, title) in enumerate(rows):
+        images = [getattr(cams[(d, conc)], attr) for d in DYES]
+        k = exposure_factor(images)
+        info["rows"].append({"concentration_M": conc, "light": title, "exposure_factor": k})
+        for j, (dye, im) in enumerate(zip(DYES, images)):
+            ax = axes[i, j]
+            ax.imshow(xyz_to_srgb(im, k), interpolation="nearest")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            ax.set_title(f"{DYES[dye]['label']} {conc:g} M, ex {DYES[dye]['excitation_nm']:g} nm\n{title}\n"
+                         f"exposure k = {k:.3g}", fontsize=7)
+    fig.suptitle("Abdellah et al. 2017, Fig. 2: EGFP and mCherry cuvettes", fontsize=9)
+    fig.text(0.5, 0.005,
+             f"sRGB of CIE 1931 XYZ (W sr^-1 m^-2 per W of source) x k; per row, k maps the "
+             f"{EXPOSURE_PERCENTILE:g}th percentile\nof luminance over the lit pixels of both images to 1 "
+             "(brighter pixels clip)", ha="center", fontsize=6.5)
+    fig.tight_layout(rect=(0, 0.03, 1, 0.98))
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return info
+
+
+def _rebin(values: np.ndarray, factor: int) -> np.ndarray:
+    n = values.size // factor * factor
+    return values[:n].reshape(-1, factor).sum(axis=1)
+
+
+def _figure3(path: Path, cases: list[Case], results: list) -> None:
+    """Normalised detected fluorescence SPDs (side and front) against the measured emission, per dye."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..scene import Scene
+
+    fig, axes = plt.subplots(2, len(DYES), figsize=(5.2 * len(DYES), 7.0), squeeze=False, sharex="col")
+    cmap = plt.get_cmap("viridis")
+    for j, dye in enumerate(DYES):
+        dye_cases = [(c, r) for c, r in zip(cases, results) if c.dye == dye]
+        scene = Scene.model_validate(dye_cases[0][0].scene)
+        wl = scene.spectral_grid.centres_nm
+        em = scene.medium.fluorophores[0].emission.at(wl, outside=0.0)
+        factor = 5
+        wl5 = _rebin(wl, factor) / factor
+        for i, detector in enumerate(("side", "front")):
+            ax = axes[i, j]
+            ax.plot(wl5, _rebin(em, factor) / _rebin(em, factor).max(), color="black", lw=2.0,
+                    label="measured emission (database)")
+            for k, (case, result) in enumerate(dye_cases):
+                spd = _rebin(np.asarray(result.detectors[detector].fluorescence_photons_per_nm), factor)
+                if spd.max() <= 0:
+                    continue
+                colour = cmap(k / max(1, len(dye_cases) - 1) * 0.85)
+                ax.plot(wl5, spd / spd.max(), color=colour, lw=2.2 if case.main else 1.0,
+                        label=f"{case.concentration_M:g} M")
+            ax.set_title(f"{DYES[dye]['label']}, excited at {DYES[dye]['excitation_nm']:g} nm: "
+                         f"{'90° side aperture' if detector == 'side' else 'front face'}", fontsize=9)
+            ax.set_ylabel("normalised SPD (peak = 1, 5 nm bins)")
+            ax.set_xlim(450 if dye == "egfp" else 540, 800)
+            ax.legend(fontsize=7)
+        axes[-1, j].set_xlabel("wavelength (nm)")
+    fig.suptitle("Abdellah et al. 2017, Fig. 3: detected fluorescence against the measured emission spectra",
+                 fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def _pm(v: float, e: float, digits: int = 2) -> str:
+    return f"{v:.{digits}f} ± {e:.{digits}f}"
+
+
+DETECTOR_TITLES = {
+    "side": "side aperture (90°: 0.3 cm radius, centre of the +y face)",
+    "side_face": "whole side face (+y)",
+    "front": "front face (the whole entry face, -x)",
+}
+
+
+def _agreement_table(summary: dict, dye: str, detector: str) -> list[str]:
+    lines = ["| c (M) | A(ex), 1 cm | counts | spectral angle (°) | noise floor (°) | peak shift (nm) | "
+             "centroid shift (nm) | expected, ballistic inner filter (nm) | L_eff (cm) | check |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for c in (c for c in summary["cases"] if c["dye"] == dye):
+        d = c["detectors"][detector]
+        a, L = d["spectral_agreement"], d["effective_path_length"]
+        head = f"| {c['concentration_M']:g} | {c['absorbance_at_excitation_per_cm']:.3g} | "
+        if a is None:
+            lines.append(head + f"{d['fluorescence_total'] * c['photons']:.0f} | not assessed (fewer than 30 "
+                         "counts) | | | | | | |")
+            continue
+        path = f"{L['L_cm']:.3g} ± {L['L_cm_stderr']:.2g}" if L else "–"
+        lines.append(head + f"{a['counts']} | {_pm(a['spectral_angle_deg'], a['spectral_angle_deg_stderr'], 1)} | "
+                     f"{a['spectral_angle_noise_floor_deg']:.1f} | {_pm(a['peak_shift_nm'], a['peak_shift_nm_stderr'], 1)}"
+                     f" | {_pm(a['centroid_shift_nm'], a['centroid_shift_nm_stderr'])} | "
+                     f"{a['expected_centroid_shift_nm']:.2f} | {path} | {'passed' if a['passed'] else 'failed'} |")
+    return lines
+
+
+def _report(summary: dict) -> str:
+    q = summary["quality"]
+    lines = [
+        "# Reproduction of Abdellah et al. 2017 (Figs. 2 and 3)",
+        "",
+        f"{summary['paper']}.",
+        "",
+        f"Quality `{q['name']}`: {q['photons_main']:,} photons per 0.06 M scene, {q['photons_series']:,} per "
+        f"other scene; camera {q['pixels'][0]} x {q['pixels'][1]} pixels. Estimator `{summary['estimator']}`. "
+        f"Wall time {summary['wall_time_s']:.1f} s on {summary['machine']['threads']} numba thread(s).",
+        "",
+        "## Setup",
+        "",
+    ]
+    lines += [f"* {s}" for s in summary["setup"]]
+    lines += ["", "## Energy test", "",
+              f"Every ledger closes and no detector receives more energy than the light emitted: "
+              f"**{'passed' if summary['energy_test']['passed'] else 'FAILED'}** "
+              f"({summary['energy_test']['checks']} checks over {len(summary['cases'])} scenes, "
+              "`simulator/checks.py`: ledgers |sum - 1| <= 1e-9; detected energy <= 1 + 4 sigma of the energy the "
+              "light emitted; Stokes loss >= -4 sigma; emitted <= QY x absorbed + 4 sigma). Detected energy as a "
+              "fraction of the emitted energy:",
+              "", "| scene | photon ledger sum | energy ledger sum | side | side face | front | camera | "
+              "Stokes loss | passed |", "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+    prefixes = ("photon ledger", "energy ledger", "detector 'side'", "detector 'side_face'", "detector 'front'",
+                "camera", "Stokes")
+    for c in summary["cases"]:
+        cells = []
+        for prefix in prefixes:
+            hit = [k["value"] for k in c["energy_checks"] if k["name"].startswith(prefix)]
+            cells.append(f"{hit[0]:.6g}" if hit else "–")
+        lines.append(f"| {c['label']} {c['concentration_M']:g} M | " + " | ".join(cells)
+                     + f" | {'yes' if c['energy_passed'] else 'NO'} |")
+    lines += [
+        "", "## Spectral agreement with the measured emission, and reabsorption", "",
+        "Per detector: the spectral angle between the normalised detected fluorescence and the dye's emission "
+        "spectrum (degrees; the noise floor is the angle that Monte Carlo noise alone gives at these counts), the "
+        "peak and centroid shifts (nm, detected minus measured) with bootstrap standard errors, the centroid shift "
+        "`simulator/checks.py` expects from reabsorption along the straight path from the beam to the detector's "
+        "face (scattering ignored), and L_eff, the mean reabsorption path length fitted to the detected/measured "
+        "ratio, ln ratio = a - mu_a(lambda) L_eff (first order in the absorption). In this highly scattering "
+        "solution the light detected has travelled several cm, not the 0.5 cm straight path, so reabsorption red-"
+        "shifts the spectrum well below the concentrations where the ballistic estimate predicts it; the shift "
+        "falls to zero only towards the dilute end of the series.", ""]
+    for dye, v in DYES.items():
+        lines += [f"### {v['label']} (excited at {v['excitation_nm']:g} nm)", ""]
+        for det in ("side", "side_face", "front"):
+            lines += [f"{DETECTOR_TITLES[det]}:", "", *_agreement_table(summary, dye, det), ""]
+    f2 = summary["figure2"]
+    rows = "; ".join(f"{r['concentration_M']:g} M {r['light']}: k = {r['exposure_factor']:.4g}"
+                     for r in f2.get("rows", []))
+    lines += ["## Figures", "",
+              "* `figure2.png`: both cuvettes rendered by the camera (sRGB of CIE 1931 XYZ; XYZ in W sr^-1 m^-2 per "
+              f"W of source). The exposure, per row: k maps the {f2.get('percentile', 99):g}th percentile of luminance "
+              "Y over the lit pixels of both images to Y = 1 (brighter pixels clip). "
+              + (rows + "." if rows else f2.get("note", "")),
+              "* `figure3.png`: normalised detected fluorescence (peak = 1, 5 nm bins) at the side aperture and the "
+              "front face, 0.06 M thick and the series thin, against the measured emission (black).", ""]
+    if summary.get("warnings"):
+        lines += ["## Warnings", ""] + [f"* {w}" for w in summary["warnings"]] + [""]
+    return "\n".join(lines)
+
+
+def write_outputs(out_dir: str | Path, cases: list[Case], results: list, *, quality: Quality, estimator: str,
+                  wall_time_s: float, threads: int) -> dict:
+    """Write figure2.png, figure3.png, summary.json and report.md into ``out_dir``; returns the summary."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    case_summaries = [_case_summary(c, r) for c, r in zip(cases, results)]
+    figure2 = _figure2(out / "figure2.png", cases, results)
+    _figure3(out / "figure3.png", cases, results)
+    n_checks = sum(len(c["energy_checks"]) for c in case_summaries)
+    scattering = intralipid()
+    by_text: dict[str, list[str]] = {}
+    for c in case_summaries:
+        for w in c["warnings"]:
+            by_text.setdefault(w, []).append(f"{c['label']} {c['concentration_M']:g} M")
+    warnings = [f"{w} ({', '.join(where)})" for w, where in by_text.items()]
+    tails = {d: extinction_tail(d) for d in DYES}
+    summary = {
+        "paper": PAPER,
+        "quality": {"name": quality.name, "photons_main": quality.photons_main,
+                    "photons_series": quality.photons_series, "pixels": list(quality.pixels)},
+        "estimator": estimator,
+        "wall_time_s": wall_time_s,
+        "machine": {"threads": threads, "processor": platform.processor() or platform.machine(),
+                    "python": platform.python_version()},
+        "setup": [
+            f"cuvettes: {INNER_SIZE_CM[0]:g} x {INNER_SIZE_CM[1]:g} x {INNER_SIZE_CM[2]:g} cm of liquid, glass walls "
+            f"{WALL_CM:g} cm (n {N_WALL:g}) in air; water from the database (Segelstein 1981 absorption and index)",
+            f"scattering: Intralipid, lipid volume fraction {LIPID_VOLUME_FRACTION:g} (van Staveren et al., Appl. Opt. "
+            f"30:4507, 1991, as coded in VTS): mu_s = {scattering['scattering_per_cm']['at_500nm_per_cm']:.1f} cm^-1 "
+            "x (lambda / 500 nm)^-2.4, g = 1.1 - 5.8e-4 lambda/nm",
+            f"light: top-hat beam, radius {BEAM_RADIUS_CM:g} cm, into the centre of the -x face; EGFP at 460 nm, "
+            "mCherry at 520 nm; at most one fluorescence event per photon (the paper's model)",
+            f"detectors: 'side' = {SIDE_APERTURE_CM:g} cm-radius aperture centred on the +y face (90°); 'side_face' "
+            f"= the whole +y face; 'front' = the whole -x face; camera {CAMERA_DISTANCE_CM:g} cm away, {CAMERA_AZIMUTH_DEG:g}° from +y towards -x, "
+            f"{CAMERA_ELEVATION_DEG:g}° up, lens radius {CAMERA_LENS_CM:g} cm, 10 nm bands",
+            "concentrations: " + ", ".join(f"{c:g}" for c in CONCENTRATIONS_M) + " mol/L",
+            *(f"{DYES[d]['label']}: the measured extinction ends at {t['end_nm']:g} nm "
+              f"({t['epsilon_end_per_M_per_cm']:.3g} M^-1 cm^-1, still falling); beyond it, an exponential tail "
+              f"(decay length {t['tau_nm']:.2f} nm, fitted to the last {TAIL_FIT_NM:g} nm) is added as background "
+              "absorption (exact with one fluorescence event per photon), so that no artificial edge appears in the "
+              "detected spectra; the database warning about the extinction taken as 0 there refers to the dye "
+              "record itself" for d, t in tails.items() if t is not None),
+        ],
+        "extinction_tails": tails,
+        "scattering": {"model": "Intralipid (van Staveren et al. 1991; VTS IntralipidScatterer)",
+                       "lipid_volume_fraction": LIPID_VOLUME_FRACTION, **scattering},
+        "energy_test": {"passed": all(c["energy_passed"] for c in case_summaries), "checks": n_checks},
+        "spectral_agreement": {
+            dye: {f"{c['concentration_M']:g}": c["detectors"]["side"]["spectral_agreement"]
+                  for c in case_summaries if c["dye"] == dye}
+            for dye in DYES
+        },
+        "figure2": figure2,
+        "cases": case_summaries,
+        "warnings": warnings,
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n")
+    (out / "report.md").write_text(_report(summary) + "\n")
+    return summary
+
+
+def reproduce(out_dir: str | Path = "abdellah2017", quality: str | Quality = "quick", *, estimator: str = "forward",
+              threads: int | None = None, progress=None) -> dict:
+    """Build, run and write the reproduction; returns the summary (also written to ``out_dir/summary.json``).
+
+    Parameters
+    ----------
+    out_dir : path
+        Output folder (created).
+    quality : {"quick", "standard", "reference"} or Quality
+        Photons per scene and camera resolution (:data:`QUALITIES`).
+    estimator : str
+        The scenes' ``estimator`` ("forward"; cameras need it).
+    threads : int, optional
+        Numba threads (default: all); results do not depend on it.
+    progress : callable, optional
+        ``progress(case_index, n_cases, label)``.
+    """
+    import numba
+
+    q = QUALITIES[quality] if isinstance(quality, str) else quality
+    t0 = time.perf_counter()
+    cases = build_cases(q, estimator)
+    results = run_cases(cases, threads=threads, progress=progress)
+    n_threads = threads or numba.get_num_threads()
+    return write_outputs(out_dir, cases, results, quality=q, estimator=estimator,
+                         wall_time_s=time.perf_counter() - t0, threads=n_threads)

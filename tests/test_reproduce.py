@@ -1,0 +1,128 @@
+"""``fluorosim reproduce abdellah2017``: runs end to end (tiny photon counts), writes the documented files and keys,
+and refuses bad options with exit status 2."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from PIL import Image
+from typer.testing import CliRunner
+
+from simulator.cli import app
+from simulator.reproduce import abdellah2017 as A
+from simulator.scene import Scene
+
+SUMMARY_KEYS = {"paper", "quality", "estimator", "wall_time_s", "machine", "setup", "scattering", "extinction_tails",
+                "energy_test", "spectral_agreement", "figure2", "cases", "warnings"}
+CASE_KEYS = {"dye", "label", "concentration_M", "excitation_nm", "absorbance_at_excitation_per_cm", "photons", "seed",
+             "elapsed_s", "scene_sha256", "ledger", "energy_ledger", "energy_checks", "energy_passed",
+             "fluorescence_emitted_per_photon", "detectors", "warnings", "camera"}
+AGREEMENT_KEYS = {"counts", "spectral_angle_deg", "spectral_angle_deg_stderr", "spectral_angle_noise_floor_deg",
+                  "peak_shift_nm", "peak_shift_nm_stderr", "centroid_shift_nm", "centroid_shift_nm_stderr",
+                  "expected_centroid_shift_nm"}
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("abdellah2017")
+    result = CliRunner().invoke(app, ["reproduce", "abdellah2017", "--out", str(out), "--test-quality",
+                                      "--threads", "1"])
+    return out, result
+
+
+def test_writes_the_four_files(run):
+    out, result = run
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.iterdir()) == ["figure2.png", "figure3.png", "report.md", "summary.json"]
+    fig2, fig3 = Image.open(out / "figure2.png"), Image.open(out / "figure3.png")
+    assert fig2.size[0] > 300 and fig2.size[1] > 600 and fig3.size[0] > 600
+    report = (out / "report.md").read_text()
+    for heading in ("## Setup", "## Energy test", "## Spectral agreement", "### EGFP", "### mCherry", "## Figures"):
+        assert heading in report
+    assert "exposure" in report and "k = " in report
+
+
+def test_summary_has_the_documented_keys(run):
+    out, _ = run
+    s = json.loads((out / "summary.json").read_text())
+    assert SUMMARY_KEYS <= s.keys()
+    assert s["quality"]["name"] == "test" and s["estimator"] == "forward"
+    assert len(s["cases"]) == len(A.DYES) * len(A.CONCENTRATIONS_M)
+    for c in s["cases"]:
+        assert CASE_KEYS <= c.keys()
+        assert set(c["detectors"]) == {"side", "side_face", "front"}
+        for d in c["detectors"].values():
+            assert {"total", "fluorescence_total", "spectral_agreement", "effective_path_length"} <= d.keys()
+            if d["spectral_agreement"] is not None:
+                assert AGREEMENT_KEYS <= d["spectral_agreement"].keys()
+    assert s["energy_test"]["passed"] is True and s["energy_test"]["checks"] > 0
+    assert set(s["spectral_agreement"]) == set(A.DYES)
+    assert [r["concentration_M"] for r in s["figure2"]["rows"]] == [0.06, A.RENDER_DILUTE_M, A.RENDER_DILUTE_M]
+    assert all(r["exposure_factor"] > 0 for r in s["figure2"]["rows"])
+    # the excitation lines and the dyes by id
+    assert {(c["dye"], c["excitation_nm"]) for c in s["cases"]} == {("egfp", 460.0), ("mcherry", 520.0)}
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["reproduce", "abdellah2017", "--quality", "fast"], "--quality must be one of quick, standard, reference"),
+    (["reproduce", "abdellah2016"], "unknown experiment 'abdellah2016'"),
+    (["reproduce", "abdellah2017", "--estimator", "magic"], "--estimator must be one of"),
+    (["reproduce", "abdellah2017", "--threads", "0"], "--threads must be between 1"),
+])
+def test_bad_options_exit_2(tmp_path, args, message):
+    result = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "x")])
+    assert result.exit_code == 2, result.output
+    assert message in result.output and "Traceback" not in result.output
+    assert not (tmp_path / "x").exists()
+
+
+def test_scenes_validate_and_use_the_database_records():
+    cases = A.build_cases(A.TEST_QUALITY)
+    assert len({c.scene["seed"] for c in cases}) == len(cases)
+    for c in cases:
+        scene = Scene.model_validate(c.scene)
+        f = scene.medium.fluorophores[0]
+        assert f.dye == c.dye and f.concentration_M == c.concentration_M
+        assert scene.source.wavelength_nm == A.DYES[c.dye]["excitation_nm"]
+        assert [d.name for d in scene.face_detectors] == ["side", "side_face", "front"]
+        assert len(scene.cameras) == 1
+        assert {r["id"] for r in scene.records_used} == {c.dye, "water"}
+    with pytest.raises(ValueError, match="estimator must be one of"):
+        A.build_cases(A.TEST_QUALITY, estimator="magic")
+
+
+def test_intralipid_numbers():
+    m = A.intralipid()
+    # van Staveren et al. 1991 (VTS): mu_s = VF 2.54e9 lambda^-2.4 mm^-1; VTS's test: 5.460981 mm^-1 at 600 nm, VF 0.01
+    mus_600 = m["scattering_per_cm"]["at_500nm_per_cm"] * (600.0 / 500.0) ** -2.4
+    assert math.isclose(mus_600, 54.60981, rel_tol=1e-6)
+    g = dict(zip(m["anisotropy"]["wavelength_nm"], m["anisotropy"]["values"]))
+    assert math.isclose(g[400.0], 1.1 - 5.8e-4 * 400.0) and math.isclose(g[800.0], 1.1 - 5.8e-4 * 800.0)
+
+
+def test_mcherry_extinction_tail_is_continuous_and_decays():
+    assert A.extinction_tail("egfp") is None  # EGFP's emission ends where its measured extinction does (700 nm)
+    t = A.extinction_tail("mcherry")
+    assert t["end_nm"] == 650.0 and 3.0 < t["tau_nm"] < 15.0
+    w, e = np.asarray(t["wavelength_nm"]), np.asarray(t["per_M_per_cm"])
+    assert np.all(np.diff(e) < 0) and e[0] < t["epsilon_end_per_M_per_cm"] < 1.2 * e[0]
+    scene = Scene.model_validate(A.scene_for("mcherry", 0.06, 10, 0, pixels=None))
+    mu = scene.medium.absorption_per_cm.at(np.array([600.0, 650.0, 660.0]))
+    expected_660 = math.log(10.0) * 0.06 * t["epsilon_end_per_M_per_cm"] * math.exp(-10.0 / t["tau_nm"])
+    assert mu[0] == 0.0 and mu[1] == 0.0 and math.isclose(mu[2], expected_660, rel_tol=1e-3)
+    with pytest.raises(ValueError, match="max_fluorescence_events"):
+        A.scene_for("mcherry", 0.06, 10, 0, pixels=None, max_fluorescence_events=None)
+
+
+def test_effective_path_length_recovers_a_beer_lambert_ratio():
+    rng = np.random.default_rng(1)
+    wl = np.arange(500.0, 600.0)
+    emission = np.exp(-0.5 * ((wl - 540.0) / 15.0) ** 2)
+    mu_a = 3.0 * np.exp(-(wl - 500.0) / 20.0)  # cm^-1, falling to the red
+    detected = rng.poisson(2e5 * emission * np.exp(-mu_a * 0.7) / emission.sum())
+    fit = A.effective_path_length(detected.astype(float), emission, mu_a)
+    assert abs(fit["L_cm"] - 0.7) < 4.0 * fit["L_cm_stderr"] and fit["L_cm_stderr"] < 0.01
+    assert A.effective_path_length(np.zeros_like(wl), emission, mu_a) is None
