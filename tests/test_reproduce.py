@@ -107,7 +107,7 @@ def test_mcherry_extinction_tail_is_continuous_and_decays():
     assert A.extinction_tail("egfp") is None  # EGFP's emission ends where its measured extinction does (700 nm)
     t = A.extinction_tail("mcherry")
     assert t["end_nm"] == 650.0 and 3.0 < t["tau_nm"] < 15.0
-    w, e = np.asarray(t["wavelength_nm"]), np.asarray(t["per_M_per_cm"])
+    e = np.asarray(t["per_M_per_cm"])
     assert np.all(np.diff(e) < 0) and e[0] < t["epsilon_end_per_M_per_cm"] < 1.2 * e[0]
     scene = Scene.model_validate(A.scene_for("mcherry", 0.06, 10, 0, pixels=None))
     mu = scene.medium.absorption_per_cm.at(np.array([600.0, 650.0, 660.0]))

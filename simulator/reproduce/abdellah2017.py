@@ -457,8 +457,8 @@ DETECTOR_TITLES = {
 
 
 def _agreement_table(summary: dict, dye: str, detector: str) -> list[str]:
-    lines = ["| c (M) | A(ex), 1 cm | counts | spectral angle (°) | noise floor (°) | peak shift (nm) | "
-             "centroid shift (nm) | expected, ballistic inner filter (nm) | L_eff (cm) | check |",
+    lines = [("| c (M) | A(ex), 1 cm | counts | spectral angle (°) | noise floor (°) | peak shift (nm) | "
+             "centroid shift (nm) | expected, ballistic inner filter (nm) | L_eff (cm) | check |"),
              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for c in (c for c in summary["cases"] if c["dye"] == dye):
         d = c["detectors"][detector]
@@ -483,23 +483,23 @@ def _report(summary: dict) -> str:
         "",
         f"{summary['paper']}.",
         "",
-        f"Quality `{q['name']}`: {q['photons_main']:,} photons per 0.06 M scene, {q['photons_series']:,} per "
+        (f"Quality `{q['name']}`: {q['photons_main']:,} photons per 0.06 M scene, {q['photons_series']:,} per "
         f"other scene; camera {q['pixels'][0]} x {q['pixels'][1]} pixels. Estimator `{summary['estimator']}`. "
-        f"Wall time {summary['wall_time_s']:.1f} s on {summary['machine']['threads']} numba thread(s).",
+        f"Wall time {summary['wall_time_s']:.1f} s on {summary['machine']['threads']} numba thread(s)."),
         "",
         "## Setup",
         "",
     ]
     lines += [f"* {s}" for s in summary["setup"]]
     lines += ["", "## Energy test", "",
-              f"Every ledger closes and no detector receives more energy than the light emitted: "
+              (f"Every ledger closes and no detector receives more energy than the light emitted: "
               f"**{'passed' if summary['energy_test']['passed'] else 'FAILED'}** "
               f"({summary['energy_test']['checks']} checks over {len(summary['cases'])} scenes, "
               "`simulator/checks.py`: ledgers |sum - 1| <= 1e-9; detected energy <= 1 + 4 sigma of the energy the "
               "light emitted; Stokes loss >= -4 sigma; emitted <= QY x absorbed + 4 sigma). Detected energy as a "
-              "fraction of the emitted energy:",
-              "", "| scene | photon ledger sum | energy ledger sum | side | side face | front | camera | "
-              "Stokes loss | passed |", "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+              "fraction of the emitted energy:"),
+              "", ("| scene | photon ledger sum | energy ledger sum | side | side face | front | camera | "
+              "Stokes loss | passed |"), "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
     prefixes = ("photon ledger", "energy ledger", "detector 'side'", "detector 'side_face'", "detector 'front'",
                 "camera", "Stokes")
     for c in summary["cases"]:
@@ -511,7 +511,7 @@ def _report(summary: dict) -> str:
                      + f" | {'yes' if c['energy_passed'] else 'NO'} |")
     lines += [
         "", "## Spectral agreement with the measured emission, and reabsorption", "",
-        "Per detector: the spectral angle between the normalised detected fluorescence and the dye's emission "
+        ("Per detector: the spectral angle between the normalised detected fluorescence and the dye's emission "
         "spectrum (degrees; the noise floor is the angle that Monte Carlo noise alone gives at these counts), the "
         "peak and centroid shifts (nm, detected minus measured) with bootstrap standard errors, the centroid shift "
         "`simulator/checks.py` expects from reabsorption along the straight path from the beam to the detector's "
@@ -519,7 +519,7 @@ def _report(summary: dict) -> str:
         "ratio, ln ratio = a - mu_a(lambda) L_eff (first order in the absorption). In this highly scattering "
         "solution the light detected has travelled several cm, not the 0.5 cm straight path, so reabsorption red-"
         "shifts the spectrum well below the concentrations where the ballistic estimate predicts it; the shift "
-        "falls to zero only towards the dilute end of the series.", ""]
+        "falls to zero only towards the dilute end of the series."), ""]
     for dye, v in DYES.items():
         lines += [f"### {v['label']} (excited at {v['excitation_nm']:g} nm)", ""]
         for det in ("side", "side_face", "front"):
@@ -532,8 +532,8 @@ def _report(summary: dict) -> str:
               f"W of source). The exposure, per row: k maps the {f2.get('percentile', 99):g}th percentile of luminance "
               "Y over the lit pixels of both images to Y = 1 (brighter pixels clip). "
               + (rows + "." if rows else f2.get("note", "")),
-              "* `figure3.png`: normalised detected fluorescence (peak = 1, 5 nm bins) at the side aperture and the "
-              "front face, 0.06 M thick and the series thin, against the measured emission (black).", ""]
+              ("* `figure3.png`: normalised detected fluorescence (peak = 1, 5 nm bins) at the side aperture and the "
+              "front face, 0.06 M thick and the series thin, against the measured emission (black)."), ""]
     if summary.get("warnings"):
         lines += ["## Warnings", ""] + [f"* {w}" for w in summary["warnings"]] + [""]
     return "\n".join(lines)
@@ -564,16 +564,16 @@ def write_outputs(out_dir: str | Path, cases: list[Case], results: list, *, qual
         "machine": {"threads": threads, "processor": platform.processor() or platform.machine(),
                     "python": platform.python_version()},
         "setup": [
-            f"cuvettes: {INNER_SIZE_CM[0]:g} x {INNER_SIZE_CM[1]:g} x {INNER_SIZE_CM[2]:g} cm of liquid, glass walls "
-            f"{WALL_CM:g} cm (n {N_WALL:g}) in air; water from the database (Segelstein 1981 absorption and index)",
-            f"scattering: Intralipid, lipid volume fraction {LIPID_VOLUME_FRACTION:g} (van Staveren et al., Appl. Opt. "
+            (f"cuvettes: {INNER_SIZE_CM[0]:g} x {INNER_SIZE_CM[1]:g} x {INNER_SIZE_CM[2]:g} cm of liquid, glass walls "
+            f"{WALL_CM:g} cm (n {N_WALL:g}) in air; water from the database (Segelstein 1981 absorption and index)"),
+            (f"scattering: Intralipid, lipid volume fraction {LIPID_VOLUME_FRACTION:g} (van Staveren et al., Appl. Opt. "
             f"30:4507, 1991, as coded in VTS): mu_s = {scattering['scattering_per_cm']['at_500nm_per_cm']:.1f} cm^-1 "
-            "x (lambda / 500 nm)^-2.4, g = 1.1 - 5.8e-4 lambda/nm",
-            f"light: top-hat beam, radius {BEAM_RADIUS_CM:g} cm, into the centre of the -x face; EGFP at 460 nm, "
-            "mCherry at 520 nm; at most one fluorescence event per photon (the paper's model)",
-            f"detectors: 'side' = {SIDE_APERTURE_CM:g} cm-radius aperture centred on the +y face (90°); 'side_face' "
+            "x (lambda / 500 nm)^-2.4, g = 1.1 - 5.8e-4 lambda/nm"),
+            (f"light: top-hat beam, radius {BEAM_RADIUS_CM:g} cm, into the centre of the -x face; EGFP at 460 nm, "
+            "mCherry at 520 nm; at most one fluorescence event per photon (the paper's model)"),
+            (f"detectors: 'side' = {SIDE_APERTURE_CM:g} cm-radius aperture centred on the +y face (90°); 'side_face' "
             f"= the whole +y face; 'front' = the whole -x face; camera {CAMERA_DISTANCE_CM:g} cm away, {CAMERA_AZIMUTH_DEG:g}° from +y towards -x, "
-            f"{CAMERA_ELEVATION_DEG:g}° up, lens radius {CAMERA_LENS_CM:g} cm, 10 nm bands",
+            f"{CAMERA_ELEVATION_DEG:g}° up, lens radius {CAMERA_LENS_CM:g} cm, 10 nm bands"),
             "concentrations: " + ", ".join(f"{c:g}" for c in CONCENTRATIONS_M) + " mol/L",
             *(f"{DYES[d]['label']}: the measured extinction ends at {t['end_nm']:g} nm "
               f"({t['epsilon_end_per_M_per_cm']:.3g} M^-1 cm^-1, still falling); beyond it, an exponential tail "
