@@ -79,9 +79,9 @@ class Quality:
 
 
 QUALITIES = {
-    "quick": Quality("quick", 10_000_000, 2_000_000, (50, 110)),
-    "standard": Quality("standard", 100_000_000, 20_000_000, (100, 220)),
-    "reference": Quality("reference", 1_000_000_000, 200_000_000, (200, 440)),
+    "quick": Quality("quick", 10_000_000, 1_000_000, (50, 110)),
+    "standard": Quality("standard", 100_000_000, 10_000_000, (100, 220)),
+    "reference": Quality("reference", 1_000_000_000, 100_000_000, (200, 440)),
 }
 TEST_QUALITY = Quality("test", 4_000, 2_000, (10, 22))
 """A tiny run for the test suite (``--test-quality``, hidden): the same scenes with few photons."""
@@ -410,6 +410,7 @@ def _figure3(path: Path, cases: list[Case], results: list) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from ..checks import MIN_COUNTS
     from ..scene import Scene
 
     fig, axes = plt.subplots(2, len(DYES), figsize=(5.2 * len(DYES), 7.0), squeeze=False, sharex="col")
@@ -426,10 +427,14 @@ def _figure3(path: Path, cases: list[Case], results: list) -> None:
             ax.plot(wl5, _rebin(em, factor) / _rebin(em, factor).max(), color="black", lw=2.0,
                     label="measured emission (database)")
             for k, (case, result) in enumerate(dye_cases):
-                spd = _rebin(np.asarray(result.detectors[detector].fluorescence_photons_per_nm), factor)
-                if spd.max() <= 0:
-                    continue
+                per_nm = np.asarray(result.detectors[detector].fluorescence_photons_per_nm)
+                counts = round(float(per_nm.sum()) * scene.spectral_grid.step_nm * result.provenance.photons)
                 colour = cmap(k / max(1, len(dye_cases) - 1) * 0.85)
+                if counts < MIN_COUNTS:  # as in the checks: too few photons for a shape
+                    ax.plot([], [], color=colour, lw=0.5, ls=":",
+                            label=f"{case.concentration_M:g} M: {counts} photons, not shown")
+                    continue
+                spd = _rebin(per_nm, factor)
                 ax.plot(wl5, spd / spd.max(), color=colour, lw=2.2 if case.main else 1.0,
                         label=f"{case.concentration_M:g} M")
             ax.set_title(f"{DYES[dye]['label']}, excited at {DYES[dye]['excitation_nm']:g} nm: "
