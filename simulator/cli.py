@@ -2,7 +2,12 @@
 
 ``fluorosim simulate SCENE.json [--photons N] [--seed S] [--threads T] [--output OUT.json]`` validates the scene,
 runs it and writes the result as JSON (stdout without ``--output``); a progress bar appears on stderr once a run
-has taken more than a second. A bad scene exits with status 2 and one line per problem, naming the field.
+has taken more than a second. A bad scene exits with status 2 and one line per problem, naming the field. With
+cameras in the scene and ``--output OUT.json``, each camera's arrays go to ``OUT.camera-NAME.npz`` and its sRGB
+rendering to ``OUT.camera-NAME.png``.
+
+``fluorosim reproduce abdellah2017 [--out DIR] [--quality quick|standard|reference]`` reproduces the experiment of
+Abdellah et al. 2017 (:mod:`simulator.reproduce.abdellah2017`).
 """
 
 from __future__ import annotations

@@ -15,6 +15,9 @@ M^-1 cm^-1 (decadic: A = epsilon c l, mu_a = ln(10) epsilon c).
   ``wall_thickness_cm`` on every side; faces are named "-x", "+x", "-y", "+y", "-z", "+z" after their outward
   normals. Light enters through "-x" by default.
 
+Detectors are face spectrometers (``kind`` "face", the default) or cameras (``kind`` "camera",
+:class:`CameraDetector`, anywhere outside the outer surface; :mod:`simulator.camera`).
+
 Points on faces (``source.position_cm``, ``detectors[].centre_cm``) are 3-vectors on the OUTER surface of that
 face, or 2-vectors of the in-plane coordinates (the face's other two axes in x, y, z order: x, y for a slab face),
 which validation turns into the 3-vector.
