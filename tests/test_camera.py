@@ -17,6 +17,10 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -186,19 +190,50 @@ def _oblique_scene(photons: int = 60_000) -> dict:
     }
 
 
+TWO_THREADS_SCRIPT = """
+import json, sys
+import numpy as np
+from simulator import simulate
+r = simulate(json.loads(sys.argv[1]), threads=2)
+c = r.cameras["cam"]
+np.savez(sys.argv[2], counts=c.counts, fluorescence_counts=c.fluorescence_counts, xyz=c.xyz)
+print(c.model_dump_json())
+"""
+
+
 @pytest.fixture(scope="module")
-def oblique():
-    return simulate(_oblique_scene(), threads=1), simulate(_oblique_scene(), threads=2)
+def oblique(tmp_path_factory):
+    """The oblique scene at 1 thread (in this process) and at 2 threads (a subprocess with NUMBA_NUM_THREADS=2,
+    so the comparison holds even when the test run itself is limited to one numba thread)."""
+    one = simulate(_oblique_scene(), threads=1)
+    out = tmp_path_factory.mktemp("two") / "two.npz"
+    root = str(Path(__file__).resolve().parents[1])
+    env = {**os.environ, "NUMBA_NUM_THREADS": "2",
+           "PYTHONPATH": os.pathsep.join([root, *filter(None, [os.environ.get("PYTHONPATH")])])}
+    proc = subprocess.run([sys.executable, "-c", TWO_THREADS_SCRIPT, json.dumps(_oblique_scene()), str(out)],
+                          env=env, cwd=root, capture_output=True, text=True, timeout=600, check=True)
+    return one, np.load(out), json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def test_image_identical_at_one_and_two_threads(oblique):
-    one, two = oblique
-    a, b = one.cameras["cam"], two.cameras["cam"]
+    one, two, two_summary = oblique
+    a = one.cameras["cam"]
     assert a.counts.sum() > 200 and a.fluorescence_counts.sum() > 50
-    assert np.array_equal(a.counts, b.counts)
-    assert np.array_equal(a.fluorescence_counts, b.fluorescence_counts)
-    assert np.array_equal(a.xyz, b.xyz)
-    assert a.model_dump() == b.model_dump()
+    assert np.array_equal(a.counts, two["counts"])
+    assert np.array_equal(a.fluorescence_counts, two["fluorescence_counts"])
+    assert np.array_equal(a.xyz, two["xyz"])
+    assert json.loads(a.model_dump_json()) == two_summary
+
+
+def test_image_does_not_depend_on_the_batch_size():
+    from simulator.estimators.forward import run_forward
+    from simulator.lower import lower_scene
+
+    scene = Scene.model_validate(_oblique_scene(photons=12_000))
+    ki = lower_scene(scene)
+    images = [run_forward(ki, photons=scene.photons, seed=scene.seed, chunk_photons=scene.chunk_photons,
+                          batch_chunks=b).cam_image for b in (1, 4)]
+    assert images[0].sum() > 20 and np.array_equal(images[0], images[1])
 
 
 def _silhouette_distance_px(scene: Scene, cam_index: int) -> np.ndarray:
@@ -228,7 +263,7 @@ def _silhouette_distance_px(scene: Scene, cam_index: int) -> np.ndarray:
 
 
 def test_counts_only_inside_the_silhouette(oblique):
-    result, _ = oblique
+    result = oblique[0]
     cam = result.cameras["cam"]
     dist = _silhouette_distance_px(Scene.model_validate(_oblique_scene()), 0)
     outside = dist > 1.0
@@ -238,7 +273,7 @@ def test_counts_only_inside_the_silhouette(oblique):
 
 
 def test_camera_energy_check_and_json(oblique):
-    result, _ = oblique
+    result = oblique[0]
     names = [c.name for c in result.checks.energy]
     assert "camera 'cam': detected energy <= emitted energy" in names
     dumped = json.loads(result.model_dump_json())
