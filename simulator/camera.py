@@ -218,16 +218,12 @@ def camera_results(scene, ki, tally) -> dict[str, CameraResult]:
     cams = scene.cameras
     if not cams:
         return {}
+    from .checks import mean_launched_energy
     from .result import binomial_stderr
 
     n = tally.photons
     image = tally.cam_image
-    # mean launched photon energy (units of hc / 1 nm) and the energy of a count in each output bin
-    if ki.source_line >= 0:
-        e0 = float(ki.inv_wavelength[ki.source_line])
-    else:
-        p = np.diff(np.concatenate(([0.0], ki.source_cdf)))
-        e0 = float((p * ki.inv_wavelength[: p.size]).sum())
+    e0 = mean_launched_energy(ki)
     out = {}
     for k, cam in enumerate(cams):
         w, h, nb = (int(v) for v in ki.cam_shape[k])

@@ -99,6 +99,14 @@ def _excitation_depth_cm(mu: float, length: float) -> float:
     return 1.0 / mu - length * math.exp(-mu * length) / (-math.expm1(-mu * length))
 
 
+def mean_launched_energy(ki) -> float:
+    """Mean energy of a launched photon, in units of hc / 1 nm (1 / wavelength in nm)."""
+    if ki.source_line >= 0:
+        return float(ki.inv_wavelength[ki.source_line])
+    p = np.diff(np.concatenate(([0.0], ki.source_cdf)))
+    return float((p * ki.inv_wavelength[: p.size]).sum())
+
+
 def energy_checks(scene, result, ki) -> list[Check]:
     """Ledger closure, detected energy, Stokes loss and quantum-yield checks."""
     out = []
@@ -110,12 +118,7 @@ def energy_checks(scene, result, ki) -> list[Check]:
     s = sum(result.energy_ledger[k] for k in keys)
     out.append(Check(name="energy ledger closes", passed=abs(s - 1) <= LEDGER_TOLERANCE, value=s, stderr=0.0,
                      threshold=f"|sum - 1| <= {LEDGER_TOLERANCE:g}"))
-    # mean launched photon energy in units of hc / 1 nm
-    if ki.source_line >= 0:
-        e0 = ki.inv_wavelength[ki.source_line]
-    else:
-        p = np.diff(np.concatenate(([0.0], ki.source_cdf)))
-        e0 = float((p * ki.inv_wavelength[: p.size]).sum())
+    e0 = mean_launched_energy(ki)
     step = scene.spectral_grid.step_nm
     for name, det in result.detectors.items():
         # photon energy per bin: the bin centre's, except that elastic light from a line source keeps the line's

@@ -155,13 +155,15 @@ def _run_chunk(ki, state, n_photons, fates, energy, energy_sq, energy_xy, launch
 
     The output rows of neighbouring chunks share cache lines; adding into them photon by photon from two threads
     made the threads invalidate each other's caches (a 2-thread run could be slower than 1 thread). Camera events
-    are rare (one per photon that reaches a lens) and go straight into this chunk's own event row.
+    go straight into this chunk's own event row (rows are ``slots`` apart in memory); their count is private.
     """
     own = (np.zeros_like(fates), np.zeros_like(energy), np.zeros_like(energy_sq), np.zeros_like(energy_xy),
            np.zeros_like(launched), np.zeros_like(det_count), np.zeros_like(det_fluor), np.zeros_like(fl_abs),
            np.zeros_like(fl_emit), np.zeros_like(fl_sq), np.zeros_like(work))
+    own_n = np.zeros_like(cam_n)
     _trace_photons(ki, state, n_photons, own[0], own[1], own[2], own[3], own[4], own[5], own[6], own[7], own[8],
-                   own[9], own[10], cam_events, cam_n)
+                   own[9], own[10], cam_events, own_n)
+    cam_n += own_n
     fates += own[0]
     energy += own[1]
     energy_sq += own[2]
