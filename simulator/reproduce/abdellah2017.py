@@ -282,11 +282,9 @@ def effective_path_length(counts: np.ndarray, emission: np.ndarray, mu_a_per_cm:
             "bins": int(use.sum()), "reduced_chi2": red}
 
 
-def _path_lengths(case: Case, result) -> dict:
+def _path_lengths(scene, result) -> dict:
     from ..lower import lower_scene
-    from ..scene import Scene
 
-    scene = Scene.model_validate(case.scene)
     ki = lower_scene(scene)
     nb = scene.spectral_grid.n_bins
     mu_a = (ki.mu_t * (1.0 - ki.interact_cdf[:, 0]))[:nb]
@@ -331,7 +329,7 @@ def _case_summary(case: Case, result) -> dict:
         "detectors": {},
         "warnings": result.warnings,
     }
-    paths = _path_lengths(case, result)
+    paths = _path_lengths(scene, result)
     for name, det in result.detectors.items():
         out["detectors"][name] = {
             "total": det.total, "total_stderr": det.total_stderr,
