@@ -12,6 +12,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from .camera import camera_results
 from .checks import run_checks
 from .estimators.forward import Progress, run_forward
 from .estimators.path_fluorescence import run_path_fluorescence
@@ -125,7 +126,7 @@ def _simulate_path(scene: Scene, ki, n_threads: int, progress: Progress | None, 
     paths = tally.adjoint_paths * ki.det_face.shape[0] + tally.light_paths
     return SimulationResult(
         ledger={}, ledger_stderr={}, energy_ledger={}, energy_ledger_stderr={},
-        detectors=path_detector_spectra(mean, var, total_var, [d.name for d in scene.detectors],
+        detectors=path_detector_spectra(mean, var, total_var, [d.name for d in scene.face_detectors],
                                         scene.spectral_grid.centres_nm, scene.spectral_grid.step_nm),
         fluorophores={},
         work={"detector_side_paths_per_detector": float(tally.adjoint_paths),
@@ -195,8 +196,8 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
         ledger_stderr=ledger_se,
         energy_ledger=energy,
         energy_ledger_stderr=energy_se,
-        detectors=detector_spectra(tally, [d.name for d in scene.detectors], centres, scene.spectral_grid.step_nm,
-                                   [f.name for f in scene.medium.fluorophores]),
+        detectors=detector_spectra(tally, [d.name for d in scene.face_detectors], centres,
+                                   scene.spectral_grid.step_nm, [f.name for f in scene.medium.fluorophores]),
         fluorophores=fluorophore_tallies(tally, [f.name for f in scene.medium.fluorophores]),
         work=work_per_photon(tally),
         warnings=_warnings(scene, tally),
@@ -205,6 +206,7 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
         stopping=_stopping(rule, tally.stopping, time.perf_counter() - t0),
         plan=plan,
     )
+    result.cameras = camera_results(scene, ki, tally)
     result.checks = run_checks(scene, result, ki)
     return result
 

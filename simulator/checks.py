@@ -99,6 +99,14 @@ def _excitation_depth_cm(mu: float, length: float) -> float:
     return 1.0 / mu - length * math.exp(-mu * length) / (-math.expm1(-mu * length))
 
 
+def mean_launched_energy(ki) -> float:
+    """Mean energy of a launched photon, in units of hc / 1 nm (1 / wavelength in nm)."""
+    if ki.source_line >= 0:
+        return float(ki.inv_wavelength[ki.source_line])
+    p = np.diff(np.concatenate(([0.0], ki.source_cdf)))
+    return float((p * ki.inv_wavelength[: p.size]).sum())
+
+
 def energy_checks(scene, result, ki) -> list[Check]:
     """Ledger closure, detected energy, Stokes loss and quantum-yield checks.
 
@@ -108,12 +116,7 @@ def energy_checks(scene, result, ki) -> list[Check]:
     forward = bool(result.ledger)
     if forward:
         out += _ledger_checks(result)
-    # mean launched photon energy in units of hc / 1 nm
-    if ki.source_line >= 0:
-        e0 = ki.inv_wavelength[ki.source_line]
-    else:
-        p = np.diff(np.concatenate(([0.0], ki.source_cdf)))
-        e0 = float((p * ki.inv_wavelength[: p.size]).sum())
+    e0 = mean_launched_energy(ki)
     step = scene.spectral_grid.step_nm
     for name, det in result.detectors.items():
         # photon energy per bin: the bin centre's, except that elastic light from a line source keeps the line's
@@ -134,6 +137,11 @@ def energy_checks(scene, result, ki) -> list[Check]:
         out.append(Check(name=f"detector '{name}': detected energy <= emitted energy", passed=total <= 1 + N_SIGMA * err,
                          value=total, stderr=float(err), threshold=f"<= 1 + {N_SIGMA:g} sigma (fraction of the energy "
                                                                    "the light emitted)"))
+    for name, cam in getattr(result, "cameras", {}).items():
+        total, err = cam.energy_fraction, cam.energy_fraction_stderr
+        out.append(Check(name=f"camera '{name}': detected energy <= emitted energy", passed=total <= 1 + N_SIGMA * err,
+                         value=total, stderr=err, threshold=f"<= 1 + {N_SIGMA:g} sigma (fraction of the energy the "
+                                                            "light emitted)"))
     if not forward:
         return out
     sl, sl_se = result.energy_ledger["stokes_loss"], result.energy_ledger_stderr["stokes_loss"]
@@ -194,7 +202,7 @@ def spectral_checks(scene, result, ki, rng_seed: int) -> tuple[list[SpectralAgre
     rng = np.random.default_rng(rng_seed)
     excitation_index = ki.source_line if ki.source_line >= 0 else int(np.searchsorted(ki.source_cdf, 0.5))
     forward = result.provenance.estimator == "forward"
-    for det in scene.detectors:
+    for det in scene.face_detectors:
         spd = result.detectors[det.name]
         for i, f in enumerate(fls):
             if forward:

@@ -103,7 +103,7 @@ def rule_for(scene) -> StoppingRule:
     t = scene.target
     detector = None
     if t.detector is not None:
-        detector = [d.name for d in scene.detectors].index(t.detector)
+        detector = [d.name for d in scene.face_detectors].index(t.detector)
     bins = None
     if t.per_bin:
         centres = scene.spectral_grid.centres_nm

@@ -120,7 +120,7 @@ def test_reported_error_covers_the_true_error_as_often_as_it_should():
 
 @pytest.mark.parametrize("change, message", [
     ({"quality": "quick", "target_relative_error": 0.01}, "either 'quality' or 'target_relative_error'"),
-    ({"target_relative_error": 0.01, "target": {"detector": "X"}}, "target.detector: no detector named 'X'"),
+    ({"target_relative_error": 0.01, "target": {"detector": "X"}}, "target.detector: no face detector named 'X'"),
     ({"target": {"range_nm": [400, 450]}}, "target.range_nm"),
     ({"target": {"per_bin": True, "range_nm": [400, 450]}}, "holds no bin centre"),
     ({"target_relative_error": 0.0}, "greater than 0"),

@@ -116,7 +116,7 @@ def etendue_factors(scene, ki: KernelInputs) -> np.ndarray:
     acceptance cone, pi sin^2(theta_c)) in the ambient medium, converted to the medium by n^2 (étendue is
     conserved through refraction) and divided by the 4 pi of isotropic emission."""
     out = []
-    for d in scene.detectors:
+    for d in scene.face_detectors:
         half = d.acceptance_half_angle_deg
         sin2 = 1.0 if half >= 90 else math.sin(math.radians(half)) ** 2
         face = scene.face_index(d.face)
