@@ -1,7 +1,7 @@
 """Time each estimator needs to reach 1% relative error on the detected fluorescence (issue 4, item 2).
 
 For each setup (the paper's cuvettes of ``fluorosim reproduce abdellah2017``: EGFP at 460 nm and mCherry at
-520 nm, 0.06 mol/L, in a scattering suspension; and the dilute limit of each), both estimators run a pilot at a
+520 nm, 0.06 mol/L, in 1% Intralipid; and the dilute limit of each), both estimators run a pilot at a
 fixed seed; with the pilot's wall time t and relative error e of a detector's band-integrated fluorescence, the
 time to 1% is t (e / 0.01)^2 (errors fall as N^-1/2; each estimator's standard error is validated in
 tests/). ``--verify`` then runs each estimator at the predicted photon count and prints the error reached.
@@ -19,28 +19,19 @@ import numba
 
 from simulator import simulate, warmup
 
-SCATTERING = {"at_500nm_per_cm": 30.0, "power": 1.2}
-"""Scattering of the bench's suspension (cm^-1 at 500 nm, power-law exponent), g = 0.8."""
 
+def cuvette(dye: str, concentration_M: float) -> dict:
+    """The cuvette of ``fluorosim reproduce abdellah2017`` (1% Intralipid, single fluorescence event)."""
+    from simulator.reproduce.abdellah2017 import scene_for
 
-def cuvette(dye: str, excitation_nm: float, concentration_M: float) -> dict:
-    return {
-        "geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 1.0], "wall_thickness_cm": 0.125, "n_wall": 1.46},
-        "medium": {"solvent": "water", "scattering_per_cm": SCATTERING, "anisotropy": 0.8,
-                   "fluorophores": [{"dye": dye, "concentration_M": concentration_M}]},
-        "source": {"kind": "pencil", "wavelength_nm": excitation_nm},
-        "detectors": [{"name": "side", "face": "+y", "aperture_radius_cm": 0.3},
-                      {"name": "front", "face": "-x"}],
-        "spectral_grid": {"start_nm": 420, "stop_nm": 750, "step_nm": 2},
-        "max_fluorescence_events": 1,
-    }
+    return scene_for(dye, concentration_M, photons=1000, seed=1, pixels=None)
 
 
 SETUPS = {
-    "EGFP 460 nm, 0.06 M": cuvette("egfp", 460.0, 0.06),
-    "mCherry 520 nm, 0.06 M": cuvette("mcherry", 520.0, 0.06),
-    "EGFP 460 nm, 6e-6 M": cuvette("egfp", 460.0, 6e-6),
-    "mCherry 520 nm, 6e-6 M": cuvette("mcherry", 520.0, 6e-6),
+    "EGFP 460 nm, 0.06 M": cuvette("egfp", 0.06),
+    "mCherry 520 nm, 0.06 M": cuvette("mcherry", 0.06),
+    "EGFP 460 nm, 6e-6 M": cuvette("egfp", 6e-6),
+    "mCherry 520 nm, 6e-6 M": cuvette("mcherry", 6e-6),
 }
 
 

@@ -54,17 +54,20 @@ FLUORESCEIN = {"geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 4.0],
 def paper_egfp() -> dict:
     from simulator.reproduce.abdellah2017 import scene_for
 
-    sc = scene_for("egfp", 0.06, photons=1000, seed=1, pixels=None)
-    sc = sc if isinstance(sc, dict) else sc.model_dump(exclude_unset=True)
-    sc["max_fluorescence_events"] = 1
+    sc = scene_for("egfp", 0.06, photons=1000, seed=1, pixels=None)  # single fluorescence event already
+    sc.pop("photons")
     return sc
+
+
+def r_names(scene: dict) -> list[str]:
+    return [d["name"] for d in scene["detectors"]]
 
 
 def signal(result, setup: str) -> tuple[float, float]:
     if setup == "MCML slab":
         d = result.detectors["R"]
         return d.total, d.total_stderr
-    d = result.detectors["side"]
+    d = result.detectors["side_face" if "side_face" in result.detectors else "side"]
     return d.fluorescence_total, d.fluorescence_total_stderr
 
 
@@ -112,7 +115,8 @@ def main() -> None:
             curves[(setup, est)] = (ns, errs, secs, slope)
             for q in a.presets.split(","):
                 t0 = time.perf_counter()
-                r = simulate({**sc, "quality": q, "target": {"detector": "R" if setup == "MCML slab" else "side",
+                r = simulate({**sc, "quality": q, "target": {"detector": "R" if setup == "MCML slab" else
+                                                             "side_face" if "side_face" in r_names(sc) else "side",
                                                              "signal": "total" if setup == "MCML slab"
                                                              else "fluorescence"}},
                              seed=7, threads=a.threads)
