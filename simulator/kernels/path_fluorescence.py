@@ -114,6 +114,9 @@ EV_LOST = 2
 MAX_SEGMENTS = 64
 """Ballistic beam segments followed (reflections inside the medium); beyond them the beam's weight is < R^63."""
 MIN_BEAM_WEIGHT = 1e-12
+RESERVOIR = 4
+"""Collisions of a detector-side walk at lambda_m at which the fluence at lambda_x is estimated (a uniform
+subsample of all of them, weighted by their number over this): the walk at lambda_x is the costly part."""
 
 
 @njit(**JIT)
@@ -359,6 +362,8 @@ def _adjoint_chunk(ki, k, state, n_paths, emission_pdf, emission_cdf_mix, etendu
     seg_d = np.empty((MAX_SEGMENTS, 3))
     seg_len = np.empty(MAX_SEGMENTS)
     seg_w = np.empty(MAX_SEGMENTS)
+    kept = np.empty((RESERVOIR, 3))
+    x = np.empty(3)
     cos_c = ki.det_cos_min[k]
     sin2_max = 1.0 - cos_c * cos_c
     for _ in range(n_paths):
@@ -381,15 +386,30 @@ def _adjoint_chunk(ki, k, state, n_paths, emission_pdf, emission_cdf_mix, etendu
         mu_t_m = ki.mu_t[m]
         p_s_m = ki.interact_cdf[m, 0]
         g_m = ki.g[m]
-        score = 0.0
+        # the walk at lambda_m keeps a uniform sample of RESERVOIR of its collisions (reservoir sampling); the
+        # fluence at lambda_x is estimated at those only, each weighted by collisions / sampled: an unbiased
+        # subsample of the collision estimator that costs one lambda_x walk per sampled collision, not per collision
+        collisions = 0
         for _step in range(ki.max_interactions):
             ev, region, _face = _fly(ki, p, d, region, mu_t_m, state, ki.max_interface_streak)
             if ev != EV_COLLISION:
                 break
             work[0] += 1
-            score += _scattered_fluence(ki, p, wx, state, seg_p, seg_d, seg_len, seg_w, n_seg, tube_cm[wx]) / mu_t_m
+            collisions += 1
+            slot = collisions - 1 if collisions <= RESERVOIR else int(next_uniform(state) * collisions)
+            if slot < RESERVOIR:
+                for a in range(3):
+                    kept[slot, a] = p[a]
             if not _scatter(d, p_s_m, g_m, state):
                 break
+        score = 0.0
+        n_kept = min(collisions, RESERVOIR)
+        for j in range(n_kept):
+            for a in range(3):
+                x[a] = kept[j, a]
+            score += _scattered_fluence(ki, x, wx, state, seg_p, seg_d, seg_len, seg_w, n_seg, tube_cm[wx])
+        if n_kept > 0:
+            score *= collisions / (n_kept * mu_t_m)
         c = etendue_factor * emit * score / pdf_m
         out_sum[m] += c
         out_sq[m] += c * c
