@@ -65,6 +65,21 @@ def _check_wavelengths(w: list[float]) -> list[float]:
     return w
 
 
+def _check_finite_area(xp: list[float], fp: list[float], field: str, *, times_x: bool = False) -> None:
+    """Reject a relative spectrum whose area (or, with ``times_x``, photon flux: power x wavelength) overflows
+    double precision: its bin integrals, and so the sampling distribution, would be inf or NaN (values near the
+    1e300 cap over ~1e5 nm, or near-coincident wavelengths whose slope overflows). Only the shape matters, so
+    rescaling loses nothing."""
+    if len(xp) != len(fp) or len(xp) < 2:
+        return  # reported by the length checks
+    with np.errstate(over="ignore", invalid="ignore"):
+        _, total = integrate_bins(xp, fp, np.asarray([xp[0], xp[-1]], dtype=float), times_x=times_x)
+    if not math.isfinite(total):
+        what = "its photon flux (power x wavelength)" if times_x else "its area"
+        raise ValueError(f"'{field}': {what} overflows double precision ({total}); rescale the values (only the "
+                         "spectrum's shape matters)")
+
+
 class _Tabulated(StrictModel):
     """Common checks of a tabulated function of wavelength: sorted, matching lengths."""
 
@@ -138,6 +153,7 @@ class EmissionSpectrum(_Tabulated):
     def _positive(self):
         if not any(v > 0 for v in self.relative):
             raise ValueError("'relative' must have at least one positive value")
+        _check_finite_area(self.wavelength_nm, self.relative, "relative")
         return self
 
 
@@ -155,6 +171,9 @@ class SourceSpectrum(_Tabulated):
     def _positive(self):
         if not any(v > 0 for v in self.values):
             raise ValueError("'values' must have at least one positive value")
+        _check_finite_area(self.wavelength_nm, self.values, "values")
+        if self.quantity == "power":
+            _check_finite_area(self.wavelength_nm, self.values, "values", times_x=True)
         return self
 
 
