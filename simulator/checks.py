@@ -145,8 +145,11 @@ def energy_checks(scene, result, ki) -> list[Check]:
     if not forward:
         return out
     sl, sl_se = result.energy_ledger["stokes_loss"], result.energy_ledger_stderr["stokes_loss"]
-    out.append(Check(name="Stokes loss is non-negative", passed=sl >= -N_SIGMA * sl_se, value=sl, stderr=sl_se,
-                     threshold=f">= -{N_SIGMA:g} sigma"))
+    allowance = anti_stokes_allowance(ki, result)
+    out.append(Check(name="Stokes loss is non-negative", passed=sl >= -allowance - N_SIGMA * sl_se, value=sl,
+                     stderr=sl_se, threshold=(f">= -{N_SIGMA:g} sigma" if allowance == 0 else
+                                              f">= -{N_SIGMA:g} sigma - {allowance:.3g} (the most that emission "
+                                              "bluer than the absorbed light could gain)")))
     for f in scene.medium.fluorophores:
         t = result.fluorophores[f.name]
         excess = t.emitted - f.quantum_yield * t.absorbed
@@ -155,6 +158,33 @@ def energy_checks(scene, result, ki) -> list[Check]:
                          passed=excess <= N_SIGMA * err, value=excess, stderr=err,
                          threshold=f"emitted - QY * absorbed <= {N_SIGMA:g} sigma"))
     return out
+
+
+def anti_stokes_allowance(ki, result) -> float:
+    """Upper bound (fraction of launched energy) on a negative Stokes loss from emission bluer than the source.
+
+    Summed over a photon's history, its Stokes loss telescopes to its launched energy minus the energy of its last
+    emission, and that emission's bin is drawn from the emitting fluorophore's spectrum whatever came before; so
+    the loss is at least -(photons that fluoresced) x max_i sum_m f_i(m) max(0, e_m - e_source,min). Emission events
+    (with 4 standard errors) bound the photons that fluoresced. 0 when no emitting bin is bluer than the reddest
+    source photon, the usual case.
+    """
+    nf = ki.quantum_yield.shape[0]
+    if nf == 0 or not result.fluorophores:
+        return 0.0
+    nb = ki.source_cdf.shape[0]
+    energy = ki.inv_wavelength[:nb]
+    if ki.source_line >= 0:
+        e_source = float(ki.inv_wavelength[ki.source_line])
+    else:
+        e_source = float(energy[np.diff(np.concatenate(([0.0], ki.source_cdf))) > 0].min())
+    f = np.diff(np.concatenate((np.zeros((nf, 1)), ki.emission_cdf), axis=1), axis=1)
+    gain = max(float((f[i] * np.maximum(energy - e_source, 0.0)).sum()) for i in range(nf) if ki.quantum_yield[i] > 0) \
+        if np.any(ki.quantum_yield > 0) else 0.0
+    if gain <= 0:
+        return 0.0
+    emitted = sum(t.emitted + N_SIGMA * t.emitted_stderr for t in result.fluorophores.values())
+    return emitted * gain / mean_launched_energy(ki)
 
 
 def _ledger_checks(result) -> list[Check]:
@@ -273,5 +303,6 @@ def run_checks(scene, result, ki=None) -> Checks:
     ki = ki if ki is not None else lower_scene(scene)
     energy = energy_checks(scene, result, ki)
     spectral, notes = spectral_checks(scene, result, ki, rng_seed=scene.seed)
+
     return Checks(passed=all(c.passed for c in energy) and all(s.passed for s in spectral), energy=energy,
                   spectral=spectral, notes=notes)

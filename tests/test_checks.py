@@ -426,3 +426,23 @@ def test_min_counts_boundary(dilute_thin):
             assert c.passed
         else:
             assert len(assessed) == 1 and assessed[0].counts == k and not noted
+
+
+def test_stokes_check_allows_emission_bluer_than_the_source():
+    """A 301 nm line in a one-bin grid centred on 300 nm, with emission over 275-325 nm: fluorescence is tallied at
+    the bin centre (bluer than the line), so the Stokes loss is legitimately negative (found by the hypothesis
+    suite); the check allows the most such emission could gain, and passes."""
+    from simulator import simulate
+
+    scene = {"geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 1.0], "n_medium": 1.33},
+             "medium": {"fluorophores": [{"name": "d", "concentration_M": 1e-4, "quantum_yield": 1.0,
+                                          "extinction": {"wavelength_nm": [250.0, 350.0], "per_M_per_cm": [1e4, 1e4]},
+                                          "emission": {"wavelength_nm": [275.0, 300.0, 325.0],
+                                                       "relative": [0.0, 1.0, 0.0]}}]},
+             "source": {"kind": "pencil", "wavelength_nm": 301.0},
+             "spectral_grid": {"start_nm": 300.0, "stop_nm": 300.0, "step_nm": 50.0}}
+    r = simulate(scene, photons=5000, seed=1)
+    assert r.energy_ledger["stokes_loss"] < 0
+    check = next(c for c in r.checks.energy if c.name == "Stokes loss is non-negative")
+    assert check.passed and "bluer than the absorbed light" in check.threshold
+    assert r.checks.passed
