@@ -74,6 +74,9 @@ def _register_subcommands() -> None:
     from spectra_db.cli import app as dyes_app
 
     app.add_typer(dyes_app, name="dyes")
+    from service.cli import serve
+
+    app.command("serve")(serve)
 
 
 _register_subcommands()

@@ -1,0 +1,40 @@
+"""``fluorosim serve``: run the HTTP service with uvicorn."""
+
+from __future__ import annotations
+
+import os
+from typing import Annotated
+
+import typer
+
+
+def serve(
+    host: Annotated[str, typer.Option(help="Address to listen on (0.0.0.0: every interface).")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(min=1, max=65535, help="TCP port.")] = 8000,
+    workers: Annotated[int | None, typer.Option(min=0, max=64, help="Simulation worker processes (default "
+                                                "$FLUOROSIM_WORKERS or 1; each runs one job at a time).")] = None,
+    log_level: Annotated[str, typer.Option(help="uvicorn log level.")] = "info",
+) -> None:
+    """Serve spectra queries and simulation / calibration jobs over HTTP (docs/service.md).
+
+    Settings come from the environment (FLUOROSIM_DATABASE_URL, FLUOROSIM_MAX_PHOTONS, ...; docs/service.md).
+    The HTTP server is one process (asyncio); ``--workers`` sets how many simulation processes run jobs.
+    """
+    from pydantic import ValidationError
+
+    from simulator.clitools import fail, format_validation_error
+
+    if workers is not None:
+        os.environ["FLUOROSIM_WORKERS"] = str(workers)
+    from .settings import Settings
+
+    try:
+        settings = Settings()
+    except ValidationError as exc:
+        fail("invalid service settings (FLUOROSIM_* environment variables):", format_validation_error(exc))
+    import uvicorn
+
+    from .app import create_app
+
+    uvicorn.run(create_app(settings), host=host, port=port, log_level=log_level, timeout_graceful_shutdown=5,
+                proxy_headers=False, server_header=False)

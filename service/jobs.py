@@ -1,0 +1,293 @@
+"""Job kinds: how a submission is validated (HTTP process) and how a job runs (worker process).
+
+A *simulation* job holds the validated scene (dye and solvent references already resolved, so the stored scene
+is exactly what runs); its cache key is :func:`simulator.api.scene_sha256` of that scene, which includes the
+seed and the photon count: an identical scene and seed give a bit-identical result, so the service returns the
+finished job instead of running it again.
+
+A *calibration* job holds the calibration spec and the lab data. The calibration module
+(:mod:`simulator.calibration`, ``from simulator.calibration import calibrate``) is imported lazily: where it is
+not installed, :func:`calibration_unavailable` says why and ``POST /calibrations`` answers 501. The one seam is
+:func:`run_calibration`.
+
+Runs report progress through a callback after every batch (about a second of work); the callback raises
+:class:`JobCancelled` when the job was asked to stop, which unwinds the estimator between batches.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from pydantic import ValidationError
+
+from .errors import InputError, summary, validation_items
+from .settings import Settings
+
+log = logging.getLogger("fluorosim.service")
+
+CALIBRATION_MODULE = "simulator.calibration"
+NOT_INSTALLED = "calibration module not installed"
+
+
+class JobCancelled(Exception):
+    """Raised from a progress callback to stop a job between batches."""
+
+
+class JobStopped(Exception):
+    """Raised from a progress callback when the job must stop for another reason (its message says why)."""
+
+
+@dataclass
+class Submission:
+    """A validated submission, ready to store."""
+
+    kind: str
+    request: str
+    """JSON of what the worker runs."""
+    cache_key: str
+    photons: int | None
+
+
+def _field_of(message: str) -> tuple[str, str]:
+    """Split ``"medium.fluorophores.0.dye: unknown id ..."`` into the field and the message."""
+    head, sep, rest = message.partition(": ")
+    if sep and head and " " not in head:
+        return head, rest
+    return "", message
+
+
+def _resolve(data: dict, repo, prefix: str = "") -> dict:
+    """Resolve dye and solvent references of a raw scene with the service's database."""
+    from simulator.resolve import has_references, resolve_references
+
+    if not has_references(data):
+        return data
+    try:
+        return resolve_references(data, repository=repo)
+    except (ValueError, TypeError, LookupError, ArithmeticError) as exc:
+        field, msg = _field_of(str(exc))
+        field = ".".join(p for p in (prefix, field) if p)
+        raise InputError(f"invalid scene: {exc}", [{"field": field, "message": msg}]) from None
+
+
+def _limit(field: str, message: str) -> InputError:
+    return InputError(f"{field}: {message}", [{"field": field, "message": message}])
+
+
+def check_scene_limits(scene, settings: Settings, prefix: str = "") -> None:
+    """Refuse scenes beyond the service's limits (photons, work per photon, result size) with the limit named."""
+    p = f"{prefix}." if prefix else ""
+    if scene.photons > settings.max_photons:
+        raise _limit(f"{p}photons", f"at most {settings.max_photons:,} photons per job on this service "
+                                    f"(got {scene.photons:,}; FLUOROSIM_MAX_PHOTONS sets the limit)")
+    if scene.max_interactions_per_photon > settings.max_interactions_per_photon:
+        raise _limit(f"{p}max_interactions_per_photon",
+                     f"at most {settings.max_interactions_per_photon:,} on this service (got "
+                     f"{scene.max_interactions_per_photon:,}; FLUOROSIM_MAX_INTERACTIONS_PER_PHOTON sets the limit)")
+    bins = scene.spectral_grid.n_bins * max(1, len(scene.detectors))
+    if bins > settings.max_detector_bins:
+        raise _limit(f"{p}spectral_grid", f"{len(scene.detectors)} detectors x {scene.spectral_grid.n_bins:,} bins "
+                                          f"= {bins:,} detector bins; at most {settings.max_detector_bins:,} on this "
+                                          "service (FLUOROSIM_MAX_DETECTOR_BINS)")
+
+
+def _validate_scene(data: Any, repo, prefix: str = ""):
+    from simulator.scene import Scene
+
+    if not isinstance(data, dict):
+        field = prefix or ""
+        raise InputError("invalid scene: a scene must be a JSON object",
+                         [{"field": field, "message": "a scene must be a JSON object"}])
+    data = _resolve(data, repo, prefix)
+    try:
+        return Scene.model_validate(data)
+    except ValidationError as exc:
+        items = validation_items(exc, prefix)
+        raise InputError(summary(items, "scene"), items) from None
+    except (ValueError, TypeError, LookupError, ArithmeticError) as exc:  # a validator that met a shape it did not expect
+        log.warning("scene validation raised %s: %s", type(exc).__name__, exc)
+        raise InputError(f"invalid scene: {exc}", [{"field": prefix, "message": str(exc)}]) from None
+
+
+def validate_simulation(data: Any, settings: Settings, repo) -> Submission:
+    """Validate a scene (resolving dyes and solvents with ``repo``) and the service's limits.
+
+    Raises
+    ------
+    InputError
+        With one item per problem, naming the field and the limit.
+    """
+    from simulator.api import scene_sha256
+
+    scene = _validate_scene(data, repo)
+    check_scene_limits(scene, settings)
+    return Submission(kind="simulation", request=scene.model_dump_json(), cache_key=scene_sha256(scene),
+                      photons=scene.photons)
+
+
+def run_simulation(request: str, progress: Callable[[float, str | None], None], *, threads: int | None = None) -> str:
+    """Run a stored simulation job; returns the result JSON (:class:`simulator.result.SimulationResult`).
+
+    ``progress(fraction, stage)`` is called after every batch; it raises to stop the run.
+    """
+    from simulator.api import simulate
+    from simulator.scene import Scene
+
+    scene = Scene.model_validate_json(request)
+    result = simulate(scene, threads=threads, progress=lambda done, total: progress(done / max(total, 1), None))
+    return result.model_dump_json()
+
+
+# ---------------------------------------------------------------------------------------------- calibration
+_calibration_checked: list[str | None] = []
+
+
+def calibration_unavailable() -> str | None:
+    """Why calibration jobs cannot run here (the module or one of its dependencies is missing), or None."""
+    if not _calibration_checked:
+        import importlib
+
+        try:
+            importlib.import_module(CALIBRATION_MODULE)
+            _calibration_checked.append(None)
+        except ImportError as exc:
+            _calibration_checked.append(f"{NOT_INSTALLED}: {exc}; calibration jobs are not available on this "
+                                        "service")
+    return _calibration_checked[0]
+
+
+def _calibration_photons(spec) -> int:
+    return spec.photons() * (spec.design_points() + spec.holdout_points()) + spec.best_fit_photons()
+
+
+def validate_calibration(spec: dict, data: str, settings: Settings, repo) -> Submission:
+    """Validate a calibration spec and its lab data (needs :mod:`simulator.calibration`).
+
+    Raises
+    ------
+    InputError
+        The spec or the data is invalid, or the calibration needs more photons than the service allows.
+    """
+    from simulator.api import scene_sha256
+    from simulator.calibration import LabDataError, SpecError, load_spec, parse_lab_data
+
+    raw = dict(spec)
+    if isinstance(raw.get("scene"), dict):
+        raw["scene"] = _resolve(raw["scene"], repo, "spec.scene")
+    elif "scene" in raw:
+        raise InputError("invalid calibration spec: spec.scene must be a scene object (a file path is not read "
+                         "by the service)", [{"field": "spec.scene", "message": "must be a scene object"}])
+    try:
+        model = load_spec(raw)
+    except ValidationError as exc:
+        items = validation_items(exc, "spec")
+        raise InputError(summary(items, "calibration spec"), items) from None
+    except (SpecError, ValueError, TypeError, LookupError, ArithmeticError) as exc:
+        raise InputError(f"invalid calibration spec: {exc}", [{"field": "spec", "message": str(exc)}]) from None
+    try:
+        lab = parse_lab_data(data, source="data")
+    except (LabDataError, ValueError) as exc:
+        raise InputError(f"invalid lab data: {exc}", [{"field": "data", "message": str(exc)}]) from None
+    check_scene_limits(model.scene, settings, "spec.scene")
+    photons = _calibration_photons(model)
+    if photons > settings.max_calibration_photons:
+        raise _limit("spec.forward_model", f"the calibration needs {photons:,} photons (design, hold-out and "
+                                           f"best-fit simulations); at most {settings.max_calibration_photons:,} "
+                                           "on this service (FLUOROSIM_MAX_CALIBRATION_PHOTONS)")
+    dumped = model.model_dump(mode="json")
+    key = hashlib.sha256(json.dumps({"spec": dumped, "data": lab.sha256 or hashlib.sha256(data.encode()).hexdigest(),
+                                     "scene": scene_sha256(model.scene)}, sort_keys=True,
+                                    separators=(",", ":")).encode()).hexdigest()
+    return Submission(kind="calibration", request=json.dumps({"spec": dumped, "data": data}), cache_key=key,
+                      photons=photons)
+
+
+def _plain(x):
+    """JSON data from numpy and pydantic values; NaN and infinity become None (results are strict JSON)."""
+    import math
+
+    import numpy as np
+
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _plain(x.tolist())
+    if isinstance(x, np.generic):
+        return _plain(x.item())
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if x is None or isinstance(x, (bool, int, str)):
+        return x
+    if hasattr(x, "model_dump"):
+        return _plain(x.model_dump(mode="json"))
+    return str(x)
+
+
+def run_calibration(spec: dict, data_csv: str, progress: Callable[[str, int, int], None],
+                    cancelled: Callable[[], bool], *, threads: int | None = None) -> dict:
+    """Run a calibration with :func:`simulator.calibration.calibrate`; returns its summary as plain JSON data.
+
+    Parameters
+    ----------
+    spec : dict
+        The calibration spec (validated when it was submitted).
+    data_csv : str
+        The lab data, CSV text.
+    progress : callable
+        ``progress(stage, done, total)``, passed through from the calibration (it may raise to stop it).
+    cancelled : callable
+        ``cancelled() -> bool``, asked at every progress report; True stops the calibration with
+        :class:`JobCancelled`.
+    threads : int, optional
+        Numba threads of the simulations.
+
+    Raises
+    ------
+    JobCancelled
+    ImportError
+        The calibration module is not installed.
+    """
+    from simulator.calibration import calibrate, parse_lab_data
+
+    def report(stage: str, done: int, total: int) -> None:
+        progress(stage, done, total)
+        if cancelled():
+            raise JobCancelled("cancelled")
+
+    result = calibrate(spec, parse_lab_data(data_csv, source="data"), None, threads=threads, progress=report,
+                       plots=False)
+    return _plain(result.summary)
+
+
+# ---------------------------------------------------------------------------------------------- the worker's side
+class Progress:
+    """What a running job reports to: ``progress(fraction, stage)`` after every batch (it may raise to stop the
+    job), and ``cancelled()``."""
+
+    def __call__(self, fraction: float, stage: str | None = None) -> None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def cancelled(self) -> bool:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+def execute(kind: str, request: str, progress: Progress, *, threads: int | None = None) -> str:
+    """Run a claimed job of ``kind``; returns the result JSON."""
+    if kind == "simulation":
+        return run_simulation(request, progress, threads=threads)
+    if kind == "calibration":
+        req = json.loads(request)
+
+        def stage_progress(stage: str, done: int, total: int) -> None:
+            progress(done / total if total else 0.0, stage)
+
+        return json.dumps(run_calibration(req["spec"], req["data"], stage_progress, progress.cancelled,
+                                          threads=threads))
+    raise ValueError(f"unknown job kind {kind!r}")

@@ -1,0 +1,184 @@
+"""The worker pool of the HTTP process: starts the workers, watches them, replaces the ones that die.
+
+The pool is created when the service starts. Supervision runs on the event loop's thread (database calls go to
+threads), so that worker processes are always started from the main thread: their "die with the parent" signal
+is tied to the thread that started them.
+
+What the supervisor does, about every 0.2 s:
+
+* collects "ready" messages (a worker finished its warm-up);
+* a worker that died: its running job is marked failed with the exit code, and a new worker takes its place;
+* a job asked to cancel that has not stopped within ``cancel_grace_s`` (a kernel call that takes far longer than
+  its ~1 s batch), or that ran past ``max_job_seconds`` plus the grace: its worker is killed and replaced and the
+  job marked cancelled or failed, with the reason.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import multiprocessing as mp
+import os
+import queue
+import signal
+import socket
+from datetime import timedelta
+
+from .models import utcnow
+
+log = logging.getLogger("fluorosim.service")
+
+
+class WorkerPool:
+    """``settings.workers`` worker processes (:func:`service.worker.worker_main`) and their supervisor."""
+
+    def __init__(self, settings, store):
+        self.settings = settings
+        self.store = store
+        self.ctx = mp.get_context("spawn")
+        self.wake = self.ctx.Event()
+        self.ready_queue = self.ctx.Queue()
+        self.procs: dict[int, mp.process.BaseProcess] = {}
+        self.warm: dict[int, float] = {}
+        self.started_ready = settings.workers == 0
+        """Every worker of the first generation has warmed up (stays True once reached)."""
+        self.restarts = 0
+        self._stopping = False
+        self._round = 0
+
+    # ------------------------------------------------------------------ processes
+    def name(self, index: int) -> str | None:
+        """The jobs-table name of worker ``index`` (``host:pid:index``)."""
+        p = self.procs.get(index)
+        if p is None or p.pid is None:
+            return None
+        return f"{socket.gethostname()[:60]}:{p.pid}:{index}"
+
+    def _spawn(self, index: int) -> None:
+        from .worker import worker_main
+
+        p = self.ctx.Process(target=worker_main, name=f"fluorosim-worker-{index}", daemon=True,
+                             args=(index, self.settings.model_dump_json(), self.ready_queue, self.wake, os.getpid()))
+        p.start()
+        self.procs[index] = p
+        self.warm.pop(index, None)
+
+    def start(self) -> None:
+        """Start every worker (each warms up before it takes jobs)."""
+        for i in range(self.settings.workers):
+            self._spawn(i)
+
+    def notify(self) -> None:
+        """Wake idle workers: a job was queued."""
+        self.wake.set()
+
+    @property
+    def workers_ready(self) -> int:
+        """Workers that finished their warm-up."""
+        return len(self.warm)
+
+    # ------------------------------------------------------------------ supervision
+    def _drain_ready(self) -> None:
+        while True:
+            try:
+                msg = self.ready_queue.get_nowait()
+            except (queue.Empty, OSError, EOFError, ValueError):
+                break
+            if msg and msg[0] == "ready":
+                _, index, pid, seconds = msg
+                p = self.procs.get(index)
+                if p is not None and p.pid == pid:
+                    self.warm[index] = float(seconds)
+                    log.info("worker %d (pid %d) ready after %.1f s warm-up", index, pid, seconds)
+        if not self.started_ready and len(self.warm) >= self.settings.workers:
+            self.started_ready = True
+
+    async def _replace(self, index: int, status: str, error: str, *, kill: bool) -> None:
+        """Kill (if asked) and replace worker ``index``; mark its running job ``status`` with ``error``."""
+        name = self.name(index)
+        p = self.procs[index]
+        if kill and p.is_alive():
+            p.kill()
+        await asyncio.to_thread(p.join, 5)
+        if name is not None:
+            await asyncio.to_thread(self.store.stop_worker_jobs, name, status, error)
+        if not self._stopping:
+            self.restarts += 1
+            self._spawn(index)
+
+    def _index_of(self, worker: str | None) -> int | None:
+        for i in self.procs:
+            if self.name(i) == worker:
+                return i
+        return None
+
+    async def supervise_once(self) -> None:
+        """One round of supervision (see the module docstring)."""
+        self._drain_ready()
+        for i, p in list(self.procs.items()):
+            if not p.is_alive() and not self._stopping:
+                code = p.exitcode
+                how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
+                log.warning("worker %d died (%s); replacing it", i, how)
+                await self._replace(i, "failed", f"the worker process died ({how}) while running the job; "
+                                    "its result is lost (a memory limit, or a crash of the kernel)", kill=False)
+        self._round += 1
+        if self._round % 5:
+            return  # the database checks below run about once a second
+        grace = self.settings.cancel_grace_s
+        overdue = await asyncio.to_thread(self.store.cancel_overdue, utcnow() - timedelta(seconds=grace))
+        for job_id, worker in overdue:
+            i = self._index_of(worker)
+            if i is not None:
+                log.warning("job %s did not stop within %.0f s of its cancellation; killing worker %d", job_id, grace, i)
+                await self._replace(i, "cancelled", f"cancelled on request (the worker did not stop within {grace:g} s"
+                                    " and was replaced)", kill=True)
+        limit = self.settings.max_job_seconds + grace
+        for i in list(self.procs):
+            name = self.name(i)
+            if name is None:
+                continue
+            for job in await asyncio.to_thread(self.store.running_on, name):
+                if job.started_at is not None and (utcnow() - job.started_at).total_seconds() > limit:
+                    await self._replace(i, "failed", f"stopped after {self.settings.max_job_seconds:g} s, the longest "
+                                        "a job may run on this service (FLUOROSIM_MAX_JOB_SECONDS)", kill=True)
+
+    async def supervise(self) -> None:
+        """Supervise until cancelled."""
+        while not self._stopping:
+            try:
+                await self.supervise_once()
+            except asyncio.CancelledError:
+                raise
+            except Exception:  # the database briefly unavailable: next round
+                log.exception("supervision round failed")
+            await asyncio.sleep(0.2)
+
+    def stop(self) -> None:
+        """Stop every worker (SIGTERM, then SIGKILL after 3 s) and put the jobs they were running back in the
+        queue: they run again, from the start, when the service starts again."""
+        self._stopping = True
+        names = {i: self.name(i) for i in self.procs}
+        for p in self.procs.values():
+            if p.is_alive():
+                try:
+                    os.kill(p.pid, signal.SIGTERM)
+                except OSError:
+                    pass
+        for p in self.procs.values():
+            p.join(3)
+            if p.is_alive():
+                p.kill()
+                p.join(2)
+        for name in names.values():
+            if name is not None:
+                try:
+                    n = self.store.stop_worker_jobs(name, "queued", None, requeue=True)
+                    if n:
+                        log.info("re-queued %d job(s) of %s", n, name)
+                except Exception:
+                    log.exception("could not re-queue the jobs of %s", name)
+        try:
+            self.ready_queue.close()
+        except (OSError, ValueError):
+            pass

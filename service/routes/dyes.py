@@ -1,0 +1,260 @@
+"""``/dyes``: records and spectra of the spectra database (:class:`spectra_db.SpectraRepository`).
+
+``POST /dyes`` imports a fluorophore exactly as ``fluorosim dyes import`` does: the files' contents are written to
+a temporary folder under the names given and read by :func:`spectra_db.importers.build_fluorophore`, so the same
+rules (and messages) apply; the record is stored with :meth:`SpectraRepository.add` in one transaction.
+
+Records are immutable per version, so a spectra response is cached by (id, version, query); only the newest
+version of an id is looked up per request (one indexed query).
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from pathlib import Path
+from typing import Annotated, Literal
+
+import numpy as np
+from fastapi import APIRouter, Header, Query, Response
+from pydantic import ValidationError
+
+from spectra_db.repository import RecordExists, RecordNotFound, SpectraError, SpectrumNotFound
+from spectra_db.schemas import KINDS, ROLES, RecordPublic, SpectrumPublic
+
+from ..deps import RepoDep, SettingsDep, StateDep
+from ..errors import Conflict, InputError, NotFound, summary, validation_items
+from ..schemas import DyeCreate, DyeSpectraPublic, ErrorPublic, Resampling, SpectrumFile
+
+router = APIRouter(tags=["dyes"])
+
+ERRORS = {404: {"model": ErrorPublic, "description": "Unknown id, version, role or variant."},
+          422: {"model": ErrorPublic, "description": "Invalid query: the field and the limit."},
+          503: {"model": ErrorPublic, "description": "Starting: the database is not migrated yet (`Retry-After`)."}}
+
+Kind = Literal["protein", "dye", "solvent", "material"]
+Role = Literal["excitation", "emission", "two_photon_excitation", "absorption", "refractive_index", "extinction_index"]
+assert set(KINDS) == set(Kind.__args__) and set(ROLES) == set(Role.__args__)
+Nm = Annotated[float, Query(ge=100.0, le=100_000.0)]
+
+
+def _in(x: float | None, lo: float | None, hi: float | None) -> bool:
+    if lo is None and hi is None:
+        return True
+    if x is None:
+        return False
+    return (lo is None or x >= lo) and (hi is None or x <= hi)
+
+
+@router.get("/dyes", response_model=list[RecordPublic], responses=ERRORS)
+def list_dyes(
+    repo: RepoDep,
+    kind: Kind | None = None,
+    excitation_from_nm: Nm | None = None,
+    excitation_to_nm: Nm | None = None,
+    emission_from_nm: Nm | None = None,
+    emission_to_nm: Nm | None = None,
+    license: Annotated[str | None, Query(min_length=1, max_length=200, description="Substring of the licence, "
+                                                                                      "case-insensitive.")] = None,
+):
+    """The newest version of every record, sorted by id.
+
+    Filters: ``kind``; the wavelength of the excitation (``excitation_from_nm`` .. ``excitation_to_nm``) or
+    emission maximum (``emission_from_nm`` .. ``emission_to_nm``; records without one are left out when the
+    range is given); ``license`` (substring, case-insensitive).
+    """
+    for lo, hi, name in ((excitation_from_nm, excitation_to_nm, "excitation"),
+                         (emission_from_nm, emission_to_nm, "emission")):
+        if lo is not None and hi is not None and hi < lo:
+            msg = f"must be >= {name}_from_nm ({lo:g}) (got {hi:g})"
+            raise InputError(f"invalid query: {name}_to_nm: {msg}", [{"field": f"{name}_to_nm", "message": msg}])
+    out = []
+    for r in repo.list_records(kind=kind):
+        if not _in(r.excitation_max_nm, excitation_from_nm, excitation_to_nm):
+            continue
+        if not _in(r.emission_max_nm, emission_from_nm, emission_to_nm):
+            continue
+        if license is not None and license.lower() not in (r.license or "").lower():
+            continue
+        out.append(r)
+    return out
+
+
+def _get(repo, record_id: str, version: int | None) -> RecordPublic:
+    try:
+        return repo.get(record_id, version)
+    except RecordNotFound as exc:
+        raise NotFound(str(exc)) from None
+
+
+@router.get("/dyes/{record_id}", response_model=RecordPublic, responses=ERRORS)
+def get_dye(record_id: str, repo: RepoDep, version: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None):
+    """One record: the newest version unless ``version`` is given."""
+    return _get(repo, record_id, version)
+
+
+def _grid(start: float | None, stop: float | None, step: float | None, limit: int) -> np.ndarray | None:
+    given = {"start_nm": start, "stop_nm": stop, "step_nm": step}
+    if all(v is None for v in given.values()):
+        return None
+    missing = [k for k, v in given.items() if v is None]
+    if missing:
+        items = [{"field": k, "message": "required when resampling (give start_nm, stop_nm and step_nm together)"}
+                 for k in missing]
+        raise InputError(summary(items, "query"), items)
+    if stop < start:
+        msg = f"must be >= start_nm ({start:g}) (got {stop:g})"
+        raise InputError(f"invalid query: stop_nm: {msg}", [{"field": "stop_nm", "message": msg}])
+    points = math.floor((stop - start) / step * (1 + 1e-12) + 1e-9) + 1
+    if points > limit:
+        msg = (f"{points:,} points from {start:g} to {stop:g} nm; at most {limit:,} on this service "
+               "(FLUOROSIM_MAX_RESAMPLE_POINTS)")
+        raise InputError(f"invalid query: step_nm: {msg}", [{"field": "step_nm", "message": msg}])
+    return start + step * np.arange(points)
+
+
+def _wants_csv(accept: str | None) -> bool:
+    if not accept:
+        return False
+    best = None
+    for i, part in enumerate(accept.split(",")):
+        fields = [f.strip() for f in part.split(";")]
+        media = fields[0].lower()
+        q = 1.0
+        for f in fields[1:]:
+            if f.startswith("q="):
+                try:
+                    q = float(f[2:])
+                except ValueError:
+                    q = 0.0
+        if media in ("text/csv", "application/json", "*/*", "application/*"):
+            rank = (q, media != "*/*" and media != "application/*", -i)
+            if best is None or rank > best[0]:
+                best = (rank, media)
+    return best is not None and best[1] == "text/csv"
+
+
+def _csv(spectra: list[SpectrumPublic]) -> bytes:
+    lines = ["role,variant,units,wavelength_nm,value"]
+    for s in spectra:
+        units = s.units if "," not in s.units else f'"{s.units}"'
+        lines.extend(f"{s.role},{s.variant},{units},{w!r},{v!r}" for w, v in zip(s.wavelength_nm, s.values))
+    return ("\n".join(lines) + "\n").encode()
+
+
+@router.get("/dyes/{record_id}/spectra", response_model=DyeSpectraPublic,
+            responses={**ERRORS, 200: {"content": {"text/csv": {"schema": {"type": "string"}}},
+                                       "description": "The spectra (JSON, or CSV with `Accept: text/csv`: "
+                                                      "role,variant,units,wavelength_nm,value)."}})
+def get_spectra(
+    record_id: str,
+    repo: RepoDep,
+    state: StateDep,
+    settings: SettingsDep,
+    version: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None,
+    role: Role | None = None,
+    variant: Annotated[str | None, Query(min_length=1, max_length=100)] = None,
+    start_nm: Nm | None = None,
+    stop_nm: Nm | None = None,
+    step_nm: Annotated[float | None, Query(gt=0.0, le=100_000.0)] = None,
+    accept: Annotated[str | None, Header(include_in_schema=False)] = None,
+):
+    """A record's spectra (all, those of ``role``, or one ``role`` and ``variant``), measured or resampled onto
+    ``start_nm, start_nm + step_nm, ... <= stop_nm`` by linear interpolation (zero outside the measured range;
+    ``range_nm`` stays the measured range). ``Accept: text/csv`` gives CSV."""
+    grid = _grid(start_nm, stop_nm, step_nm, settings.max_resample_points)
+    if variant is not None and role is None:
+        msg = "a variant is chosen within a role: give role too"
+        raise InputError(f"invalid query: variant: {msg}", [{"field": "variant", "message": msg}])
+    csv = _wants_csv(accept)
+    resolved = version
+    if resolved is None:
+        versions = repo.versions(record_id)
+        if not versions:
+            _get(repo, record_id, None)  # raises 404 with the known ids
+        resolved = versions[-1]
+    key = (record_id, resolved, role, variant, start_nm, stop_nm, step_nm, csv)
+    cached = state.spectra_cache.get(key)
+    if cached is not None:
+        return Response(cached, media_type="text/csv" if csv else "application/json")
+    rec = _get(repo, record_id, resolved)
+    chosen = [s for s in rec.spectra if (role is None or s.role == role) and (variant is None or s.variant == variant)]
+    if role is not None and not chosen:
+        try:
+            repo.spectrum(record_id, role, variant, resolved)  # raises with the roles / variants it has
+        except SpectrumNotFound as exc:
+            raise NotFound(str(exc)) from None
+    spectra = [repo.spectrum(record_id, s.role, s.variant, resolved) for s in chosen]
+    resampling = None
+    if grid is not None:
+        from spectra_db import resample
+
+        g = grid.tolist()
+        spectra = [s.model_copy(update={"wavelength_nm": g, "values": resample(s.wavelength_nm, s.values, grid)[0]
+                                        .tolist(), "n_points": len(g)}) for s in spectra]
+        resampling = Resampling(start_nm=start_nm, stop_nm=stop_nm, step_nm=step_nm, points=len(g))
+    if csv:
+        body = _csv(spectra)
+    else:
+        body = DyeSpectraPublic(id=rec.id, version=rec.version, resampling=resampling,
+                                spectra=spectra).model_dump_json().encode()
+    state.spectra_cache.put(key, body)
+    return Response(body, media_type="text/csv" if csv else "application/json")
+
+
+def _file_name(f: SpectrumFile, role: str) -> str:
+    name = f.filename or f"{role}.{f.format}"
+    if f.format == "json" and not name.lower().endswith(".json"):
+        name += ".json"
+    elif f.format == "csv" and name.lower().endswith(".json"):
+        name += ".csv"
+    return name
+
+
+@router.post("/dyes", status_code=201, response_model=RecordPublic,
+             responses={409: {"model": ErrorPublic, "description": "The id exists and `new_version` is false."},
+                        413: {"model": ErrorPublic, "description": "The body is over the size limit."},
+                        422: {"model": ErrorPublic, "description": "Invalid record or spectrum file: the field, row "
+                                                                   "and rule (the rules of `fluorosim dyes import`)."},
+                        503: ERRORS[503]})
+def import_dye(body: DyeCreate, repo: RepoDep, response: Response):
+    """Import a fluorophore from its excitation and emission spectra, with the validation of
+    ``fluorosim dyes import`` (one transaction; an existing id needs ``new_version``; old versions never change)."""
+    from spectra_db.importers import build_fluorophore
+
+    with tempfile.TemporaryDirectory(prefix="fluorosim-import-") as tmp:
+        paths = {}
+        for role, f in (("excitation", body.excitation), ("emission", body.emission)):
+            folder = Path(tmp) / role
+            folder.mkdir()
+            paths[role] = folder / _file_name(f, role)
+            paths[role].write_text(f.content, encoding="utf-8")
+
+        def clean(text: str) -> str:
+            for role, p in paths.items():
+                text = text.replace(str(p), f"{role} file {p.name!r}")
+            return text.replace(tmp, "")
+
+        try:
+            create = build_fluorophore(
+                record_id=body.id, name=body.name, kind=body.kind, solvent=body.solvent,
+                excitation=paths["excitation"], excitation_kind=body.excitation_kind, emission=paths["emission"],
+                quantum_yield=body.quantum_yield, extinction_peak=body.extinction_peak,
+                extinction_peak_nm=body.extinction_peak_nm, origin=body.origin, license=body.license,
+                excitation_column=body.excitation_column, emission_column=body.emission_column,
+                clip_negative=body.clip_negative)
+        except ValidationError as exc:
+            items = [{**i, "message": clean(i["message"])} for i in validation_items(exc)]
+            raise InputError(summary(items, "record"), items) from None
+        except (SpectraError, ValueError) as exc:
+            msg = clean(str(exc))
+            field = next((role for role, p in paths.items() if str(p) in str(exc)), "")
+            raise InputError(f"invalid record: {msg}", [{"field": field, "message": msg}]) from None
+    try:
+        rec = repo.add(create, new_version=body.new_version)
+    except RecordExists as exc:
+        raise Conflict(str(exc), [{"field": "id", "message": str(exc)}]) from None
+    except SpectraError as exc:
+        raise Conflict(str(exc)) from None
+    response.headers["Location"] = f"/dyes/{rec.id}?version={rec.version}"
+    return rec

@@ -1,0 +1,176 @@
+"""Request (``*Create``) and response (``*Public``) schemas of the HTTP API.
+
+Scenes are not re-declared here: ``POST /simulations`` takes a :class:`simulator.scene.Scene` as its body and the
+result of a simulation job is a :class:`simulator.result.SimulationResult`, both validated by the simulator's own
+models.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from simulator.result import SimulationResult
+from spectra_db.schemas import SpectrumPublic
+
+JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+JobKind = Literal["simulation", "calibration"]
+
+
+class _In(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+# ---------------------------------------------------------------------------------------------- errors
+class ErrorItem(BaseModel):
+    """One problem with the input: the dotted path of the field, and what is wrong (with the limit)."""
+
+    field: str
+    message: str
+
+
+class ErrorPublic(BaseModel):
+    """Every error response: a message, and for invalid input one item per problem."""
+
+    detail: str
+    errors: list[ErrorItem] = []
+
+
+# ---------------------------------------------------------------------------------------------- health
+class HealthPublic(BaseModel):
+    """``GET /health``: the process runs."""
+
+    status: Literal["ok"]
+    version: str
+
+
+class ReadyPublic(BaseModel):
+    """``GET /ready``: whether the database is migrated and the workers' kernels are compiled."""
+
+    status: Literal["ready", "starting"]
+    database: bool
+    """The database is reachable and migrated."""
+    kernels: bool
+    """Every worker has compiled (or loaded from the numba cache) the kernels."""
+    workers: int
+    workers_ready: int
+    warmup_s: list[float]
+    """Seconds each ready worker took to warm up."""
+    recovered: dict[str, int]
+    """What the start found left running by a previous process: re-queued, failed, cancelled."""
+
+
+# ---------------------------------------------------------------------------------------------- dyes
+class SpectrumFile(_In):
+    """The content of one spectrum file, as ``fluorosim dyes import`` reads it from disk."""
+
+    content: Annotated[str, Field(min_length=1, description="The file's text: two-column CSV (a header, `#` "
+                                                            "comments), FPbase's multi-column CSV, or JSON.")]
+    format: Literal["csv", "json"] = "csv"
+    filename: Annotated[str, Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9_.\- ]+$")] | None = None
+    """Name recorded as the spectrum's source file and used in error messages (default excitation.csv etc.)."""
+
+
+class DyeCreate(_In):
+    """``POST /dyes``: the options of ``fluorosim dyes import``, with the files' contents inline."""
+
+    id: Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[a-z0-9][a-z0-9_.\-]*$")]
+    name: Annotated[str, Field(min_length=1, max_length=200)]
+    excitation: SpectrumFile
+    excitation_kind: Literal["molar_extinction", "relative"]
+    emission: SpectrumFile
+    quantum_yield: Annotated[float, Field(ge=0.0, le=1.0)]
+    extinction_peak: Annotated[float, Field(gt=0.0, le=1e7)] | None = None
+    extinction_peak_nm: Annotated[float, Field(ge=100.0, le=100_000.0)] | None = None
+    kind: Literal["dye", "protein"] = "dye"
+    solvent: Annotated[str, Field(max_length=200)] | None = None
+    origin: Annotated[str, Field(max_length=10_000)] = "user import"
+    license: Annotated[str, Field(max_length=10_000)] = "unstated"
+    excitation_column: Annotated[str, Field(min_length=1, max_length=200)] | None = None
+    emission_column: Annotated[str, Field(min_length=1, max_length=200)] | None = None
+    clip_negative: bool = False
+    new_version: bool = False
+
+
+class Resampling(BaseModel):
+    """The grid spectra were resampled onto (linear interpolation, zero outside the measured range)."""
+
+    start_nm: float
+    stop_nm: float
+    step_nm: float
+    points: int
+
+
+class DyeSpectraPublic(BaseModel):
+    """``GET /dyes/{id}/spectra``: the record's spectra, measured or resampled onto a grid."""
+
+    id: str
+    version: int
+    resampling: Resampling | None
+    spectra: list[SpectrumPublic]
+
+
+# ---------------------------------------------------------------------------------------------- jobs
+class CalibrationCreate(_In):
+    """``POST /calibrations``: a calibration spec (``simulator.calibration.CalibrationSpec``: scene, observable,
+    parameters with priors, instrument, sampler, forward model) and the lab data as CSV text
+    (``wavelength_nm,value[,sigma]``)."""
+
+    spec: dict[str, Any]
+    data: Annotated[str, Field(min_length=1, description="Lab data CSV: wavelength_nm,value[,sigma] per line")]
+
+
+class JobLinks(BaseModel):
+    """Where to find the job's state, events, result and plot."""
+
+    self: str
+    events: str
+    result: str
+    plot: str
+    cancel: str
+
+
+class JobPublic(BaseModel):
+    """A job's state."""
+
+    id: str
+    kind: JobKind
+    status: JobStatus
+    progress: Annotated[float, Field(ge=0.0, le=1.0)]
+    """Fraction done (photons for a simulation; within ``stage`` for a calibration)."""
+    stage: str | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    error: str | None
+    """Why the job failed or was cancelled."""
+    cached: bool = False
+    """True when a submission returned an earlier job of identical input instead of running again."""
+    cancel_requested: bool
+    attempts: int
+    """How many times the job was started (more than 1 after a restart of the service)."""
+    photons: int | None
+    links: JobLinks
+
+
+class JobPage(BaseModel):
+    """``GET /jobs``: a page of jobs, newest first."""
+
+    items: list[JobPublic]
+    total: int
+    """Jobs matching the filters."""
+    limit: int
+    offset: int
+    next: str | None
+    """The next page, or null on the last."""
+
+
+class JobResultPublic(BaseModel):
+    """``GET /jobs/{id}/result``: the job's result: a :class:`SimulationResult` (with its provenance) for a
+    simulation, the calibration summary (parameters, diagnostics, checks, provenance) for a calibration."""
+
+    job_id: str
+    kind: JobKind
+    result: SimulationResult | dict[str, Any]

@@ -1,0 +1,95 @@
+"""Service settings, read from the environment (pydantic-settings).
+
+Every setting is an environment variable ``FLUOROSIM_<NAME>`` (case-insensitive), for example
+``FLUOROSIM_WORKERS=2`` or ``FLUOROSIM_MAX_PHOTONS=1e8``; ``fluorosim serve --workers N`` sets
+``FLUOROSIM_WORKERS``. The database is the spectra database's: ``FLUOROSIM_DATABASE_URL`` (see
+:mod:`spectra_db.engine`), so the service, the ``fluorosim dyes`` command line and scenes naming dyes all use the same
+one.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+def _default_url() -> str:
+    from spectra_db.engine import default_url
+
+    return default_url()
+
+
+class Settings(BaseSettings):
+    """What the service is allowed to do, and with what.
+
+    Attributes
+    ----------
+    database_url : str
+        SQLAlchemy URL of the database holding the spectra and the jobs (``FLUOROSIM_DATABASE_URL``; default the
+        SQLite file in the user's data directory).
+    workers : int
+        Simulation worker processes (0: the service accepts and stores jobs but runs none).
+    threads_per_job : int
+        Numba threads each worker uses for a job (results do not depend on it).
+    max_photons : int
+        Largest ``photons`` of one simulation job.
+    max_calibration_photons : int
+        Largest total photons of one calibration job (design, hold-out and best-fit simulations).
+    max_body_bytes : int
+        Largest request body; larger requests get 413.
+    max_queue : int
+        Most jobs waiting to run; further submissions get 429 with ``Retry-After``.
+    retry_after_s : int
+        The ``Retry-After`` sent with 429 and 503 responses.
+    max_attempts : int
+        A job interrupted by a crash of the service is re-queued until it has been started this many times,
+        then marked failed with the reason.
+    cancel_grace_s : float
+        A running job asked to cancel stops at its next batch boundary (about 1 s); a worker that has not stopped
+        after this many seconds is killed and replaced.
+    poll_interval_s : float
+        How often an idle worker looks for queued jobs (a submission also wakes it at once), and how often a
+        progress stream looks at its job.
+    warmup : bool
+        Compile (or load from the numba cache) the kernels in every worker before it takes jobs; ``/ready``
+        answers 503 until it is done.
+    max_interactions_per_photon : int
+        Largest ``max_interactions_per_photon`` a scene may set (the scene's own limit is 1e9).
+    max_detector_bins : int
+        Largest number of detectors times spectral bins of one simulation (bounds the size of a result).
+    max_job_seconds : float
+        A job running longer is stopped at its next batch boundary and marked failed with the reason.
+    max_resample_points : int
+        Largest number of points of a resampled spectrum (``GET /dyes/{id}/spectra``).
+    """
+
+    model_config = SettingsConfigDict(env_prefix="FLUOROSIM_", extra="ignore")
+
+    database_url: Annotated[str, Field(min_length=1, default_factory=_default_url)]
+    workers: Annotated[int, Field(ge=0, le=64)] = 1
+    threads_per_job: Annotated[int, Field(ge=1, le=256)] = 1
+    max_photons: Annotated[int, Field(ge=1)] = 100_000_000
+    max_calibration_photons: Annotated[int, Field(ge=1)] = 2_000_000_000
+    max_body_bytes: Annotated[int, Field(ge=1024)] = 8 * 2**20
+    max_queue: Annotated[int, Field(ge=1)] = 100
+    retry_after_s: Annotated[int, Field(ge=1)] = 5
+    max_attempts: Annotated[int, Field(ge=1)] = 3
+    cancel_grace_s: Annotated[float, Field(gt=0)] = 10.0
+    poll_interval_s: Annotated[float, Field(gt=0, le=10)] = 0.25
+    warmup: bool = True
+    max_interactions_per_photon: Annotated[int, Field(ge=10)] = 10_000_000
+    max_detector_bins: Annotated[int, Field(ge=1)] = 200_000
+    max_job_seconds: Annotated[float, Field(gt=0)] = 3600.0
+    max_resample_points: Annotated[int, Field(ge=2)] = 100_000
+
+    @field_validator("max_photons", "max_calibration_photons", mode="before")
+    @classmethod
+    def _allow_float_notation(cls, v):
+        """Accept ``1e8`` from the environment."""
+        if isinstance(v, str) and any(c in v for c in "eE."):
+            f = float(v)
+            if f.is_integer():
+                return int(f)
+        return v

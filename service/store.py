@@ -1,0 +1,283 @@
+"""All SQL of the service's jobs: the database is the system of record of every job's state and result.
+
+Workers (other processes) claim queued jobs, report progress and store results through this class; the HTTP
+process creates, lists, reads and cancels them. Every state change is one statement or one transaction, guarded
+by the state it expects (a worker only finishes a job that is still running *on that worker*), so a restart, a
+cancellation or a killed worker can never be overwritten by a late write.
+"""
+
+from __future__ import annotations
+
+import uuid
+from dataclasses import dataclass
+from datetime import datetime, timezone
+
+from sqlalchemy import Engine, delete, func, select, update
+from sqlalchemy.orm import Session
+
+from .models import FINISHED, Job, JobResult, utcnow
+
+
+class JobNotFound(LookupError):
+    """No job with that id."""
+
+
+class JobStateError(Exception):
+    """The job is not in a state that allows the request (e.g. its result while it runs)."""
+
+
+def _utc(t: datetime | None) -> datetime | None:
+    if t is None:
+        return None
+    return t.replace(tzinfo=timezone.utc) if t.tzinfo is None else t.astimezone(timezone.utc)
+
+
+@dataclass
+class JobRow:
+    """A job's state as stored (no request, no result)."""
+
+    id: str
+    kind: str
+    status: str
+    progress: float
+    stage: str | None
+    error: str | None
+    cancel_requested: bool
+    attempts: int
+    photons: int | None
+    cache_key: str | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    updated_at: datetime
+
+    @classmethod
+    def of(cls, j: Job) -> JobRow:
+        """From an ORM row."""
+        return cls(id=j.id, kind=j.kind, status=j.status, progress=float(j.progress), stage=j.stage, error=j.error,
+                   cancel_requested=bool(j.cancel_requested), attempts=int(j.attempts), photons=j.photons,
+                   cache_key=j.cache_key, created_at=_utc(j.created_at), started_at=_utc(j.started_at),
+                   finished_at=_utc(j.finished_at), updated_at=_utc(j.updated_at))
+
+    @property
+    def finished(self) -> bool:
+        """Whether the job reached a final state."""
+        return self.status in FINISHED
+
+
+@dataclass
+class Claimed:
+    """A job a worker took: what to run."""
+
+    id: str
+    kind: str
+    request: str
+    attempts: int
+
+
+class JobStore:
+    """Jobs in the database behind ``engine`` (migrated: see ``spectra_db/migrations/versions/0002_jobs.py``)."""
+
+    def __init__(self, engine: Engine):
+        self.engine = engine
+
+    # ------------------------------------------------------------------ the HTTP side
+    def create(self, kind: str, request: str, *, cache_key: str | None, code_version: str,
+               photons: int | None = None) -> JobRow:
+        """Store a new queued job."""
+        now = utcnow()
+        job = Job(id=uuid.uuid4().hex, kind=kind, status="queued", cache_key=cache_key, code_version=code_version,
+                  request=request, photons=photons, progress=0.0, cancel_requested=False, attempts=0,
+                  created_at=now, updated_at=now)
+        with Session(self.engine) as s, s.begin():
+            s.add(job)
+            s.flush()
+            return JobRow.of(job)
+
+    def find_same(self, kind: str, cache_key: str, code_version: str) -> JobRow | None:
+        """A job of the same input and code version that succeeded (preferred) or is still queued or running."""
+        with Session(self.engine) as s:
+            q = (select(Job).where(Job.kind == kind, Job.cache_key == cache_key, Job.code_version == code_version)
+                 .order_by(Job.created_at.desc()))
+            done = s.scalars(q.where(Job.status == "succeeded").limit(1)).first()
+            if done is not None:
+                return JobRow.of(done)
+            active = s.scalars(q.where(Job.status.in_(("queued", "running")), Job.cancel_requested.is_(False))
+                               .limit(1)).first()
+            return JobRow.of(active) if active is not None else None
+
+    def get(self, job_id: str) -> JobRow:
+        """One job; raises :class:`JobNotFound`."""
+        with Session(self.engine) as s:
+            job = s.get(Job, job_id)
+            if job is None:
+                raise JobNotFound(f"no job with id '{job_id}'")
+            return JobRow.of(job)
+
+    def request(self, job_id: str) -> str:
+        """The stored (validated) input of a job."""
+        with Session(self.engine) as s:
+            req = s.scalar(select(Job.request).where(Job.id == job_id))
+            if req is None:
+                raise JobNotFound(f"no job with id '{job_id}'")
+            return req
+
+    def list(self, *, status: list[str] | None = None, kind: str | None = None, limit: int = 20,
+             offset: int = 0) -> tuple[list[JobRow], int]:
+        """A page of jobs, newest first, and the number of jobs matching the filters."""
+        conds = []
+        if status:
+            conds.append(Job.status.in_(status))
+        if kind:
+            conds.append(Job.kind == kind)
+        with Session(self.engine) as s:
+            total = s.scalar(select(func.count()).select_from(Job).where(*conds))
+            rows = s.scalars(select(Job).where(*conds).order_by(Job.created_at.desc(), Job.id.desc())
+                             .limit(limit).offset(offset)).all()
+            return [JobRow.of(r) for r in rows], int(total or 0)
+
+    def count_waiting(self) -> int:
+        """Jobs queued and not yet started."""
+        with Session(self.engine) as s:
+            return int(s.scalar(select(func.count()).select_from(Job).where(Job.status == "queued")) or 0)
+
+    def cancel(self, job_id: str) -> JobRow:
+        """Cancel a job: a queued one at once, a running one at its next batch boundary (its worker stops it).
+
+        Raises
+        ------
+        JobNotFound
+        JobStateError
+            The job already succeeded or failed.
+        """
+        now = utcnow()
+        with Session(self.engine) as s, s.begin():
+            s.execute(update(Job).where(Job.id == job_id, Job.status == "queued")
+                      .values(status="cancelled", finished_at=now, updated_at=now, cancel_requested=True,
+                              error="cancelled before it started"))
+            s.execute(update(Job).where(Job.id == job_id, Job.status == "running")
+                      .values(cancel_requested=True, updated_at=now))
+            job = s.get(Job, job_id)
+            if job is None:
+                raise JobNotFound(f"no job with id '{job_id}'")
+            if job.status in ("succeeded", "failed"):
+                raise JobStateError(f"job '{job_id}' has already {job.status}; there is nothing to cancel")
+            return JobRow.of(job)
+
+    def result(self, job_id: str) -> str:
+        """The stored result JSON of a succeeded job.
+
+        Raises
+        ------
+        JobNotFound
+        JobStateError
+            The job has not succeeded (yet).
+        """
+        with Session(self.engine) as s:
+            job = s.get(Job, job_id)
+            if job is None:
+                raise JobNotFound(f"no job with id '{job_id}'")
+            if job.status != "succeeded":
+                why = {"queued": "is queued", "running": f"is running ({100 * job.progress:.0f}% done)",
+                       "failed": f"failed: {job.error}", "cancelled": "was cancelled"}[job.status]
+                raise JobStateError(f"job '{job_id}' has no result: it {why}")
+            body = s.scalar(select(JobResult.body).where(JobResult.job_id == job_id))
+            if body is None:  # cannot happen: the result and the status are written in one transaction
+                raise JobStateError(f"job '{job_id}' has no stored result")
+            return body
+
+    # ------------------------------------------------------------------ the worker side
+    def claim(self, worker: str) -> Claimed | None:
+        """Take the oldest queued job for ``worker`` (at most one worker wins a job), or None."""
+        with Session(self.engine) as s:
+            candidates = s.execute(select(Job.id).where(Job.status == "queued")
+                                   .order_by(Job.created_at, Job.id).limit(5)).scalars().all()
+        for job_id in candidates:
+            now = utcnow()
+            with Session(self.engine) as s, s.begin():
+                res = s.execute(update(Job).where(Job.id == job_id, Job.status == "queued")
+                                .values(status="running", worker=worker, started_at=now, updated_at=now,
+                                        progress=0.0, stage=None, error=None, attempts=Job.attempts + 1))
+                if res.rowcount != 1:
+                    continue  # another worker took it, or it was cancelled meanwhile
+                job = s.get(Job, job_id)
+                return Claimed(id=job.id, kind=job.kind, request=job.request, attempts=job.attempts)
+        return None
+
+    def report(self, job_id: str, worker: str, progress: float, stage: str | None = None) -> bool | None:
+        """Store a running job's progress; returns whether it is asked to cancel, or None when it is no longer
+        running on ``worker`` (cancelled while queued, taken back after a restart): the worker should drop it."""
+        now = utcnow()
+        with Session(self.engine) as s, s.begin():
+            res = s.execute(update(Job).where(Job.id == job_id, Job.worker == worker, Job.status == "running")
+                            .values(progress=min(max(float(progress), 0.0), 1.0), stage=stage, updated_at=now))
+            if res.rowcount != 1:
+                return None
+            return bool(s.scalar(select(Job.cancel_requested).where(Job.id == job_id)))
+
+    def finish(self, job_id: str, worker: str, status: str, *, result: str | None = None,
+               error: str | None = None) -> bool:
+        """Mark a job running on ``worker`` finished (with its result, in the same transaction); False when the
+        job is no longer this worker's."""
+        now = utcnow()
+        values = dict(status=status, finished_at=now, updated_at=now, error=error)
+        if status == "succeeded":
+            values["progress"] = 1.0
+        with Session(self.engine) as s, s.begin():
+            res = s.execute(update(Job).where(Job.id == job_id, Job.worker == worker, Job.status == "running")
+                            .values(**values))
+            if res.rowcount != 1:
+                return False
+            if result is not None:
+                s.execute(delete(JobResult).where(JobResult.job_id == job_id))
+                s.add(JobResult(job_id=job_id, body=result))
+            return True
+
+    # ------------------------------------------------------------------ supervision and restarts
+    def running_on(self, worker: str) -> list[JobRow]:
+        """Jobs running on ``worker``."""
+        with Session(self.engine) as s:
+            return [JobRow.of(j) for j in s.scalars(select(Job).where(Job.worker == worker,
+                                                                      Job.status == "running")).all()]
+
+    def stop_worker_jobs(self, worker: str, status: str, error: str | None, *, requeue: bool = False) -> int:
+        """Finish (``status``) or re-queue (``requeue``) every job running on ``worker``; returns how many."""
+        now = utcnow()
+        with Session(self.engine) as s, s.begin():
+            q = update(Job).where(Job.worker == worker, Job.status == "running")
+            if requeue:
+                q = q.values(status="queued", worker=None, started_at=None, progress=0.0, stage=None,
+                             updated_at=now)
+            else:
+                q = q.values(status=status, finished_at=now, updated_at=now, error=error)
+            return s.execute(q).rowcount
+
+    def recover(self, max_attempts: int) -> dict[str, int]:
+        """After a start: jobs left ``running`` by a previous process (killed, or its machine lost power).
+
+        A job asked to cancel is cancelled; one started fewer than ``max_attempts`` times is re-queued (its seed
+        fixes its result, so running it again from the start gives the same numbers); the others are marked
+        failed with the reason. Finished jobs and queued jobs are left as they are (queued jobs simply run).
+        """
+        now = utcnow()
+        with Session(self.engine) as s, s.begin():
+            base = update(Job).where(Job.status == "running")
+            cancelled = s.execute(base.where(Job.cancel_requested.is_(True))
+                                  .values(status="cancelled", finished_at=now, updated_at=now,
+                                          error="cancelled (the service stopped while the job was stopping)")
+                                  ).rowcount
+            failed = s.execute(base.where(Job.attempts >= max_attempts)
+                               .values(status="failed", finished_at=now, updated_at=now,
+                                       error=f"interrupted by a stop of the service on each of its {max_attempts} "
+                                             "attempts; not re-queued again (limit FLUOROSIM_MAX_ATTEMPTS)")
+                               ).rowcount
+            requeued = s.execute(base.values(status="queued", worker=None, started_at=None, progress=0.0,
+                                             stage=None, updated_at=now)).rowcount
+        return {"requeued": requeued, "failed": failed, "cancelled": cancelled}
+
+    def cancel_overdue(self, older_than: datetime) -> list[tuple[str, str]]:
+        """Running jobs asked to cancel before ``older_than`` that have not stopped: ``(job id, worker)``."""
+        with Session(self.engine) as s:
+            rows = s.execute(select(Job.id, Job.worker).where(Job.status == "running", Job.cancel_requested.is_(True),
+                                                              Job.updated_at < older_than)).all()
+            return [(r[0], r[1]) for r in rows]

@@ -1,0 +1,176 @@
+"""The worker process: warm up the kernels, then take queued jobs from the database and run them one at a time.
+
+Workers are started by :class:`service.pool.WorkerPool` with the ``spawn`` method (a fresh interpreter: no
+threads or locks inherited from the HTTP process). A worker
+
+* dies with the HTTP process (Linux ``PR_SET_PDEATHSIG``, and a check of its parent at every progress report),
+  so a killed service leaves no orphan writing to the database;
+* compiles (or loads from the numba cache) the forward and the path-fluorescence kernels before it reports ready;
+* claims the oldest queued job (an atomic update: no two workers get the same job), runs it, and writes the
+  result and the final state in one transaction, guarded by "still running on this worker";
+* reports progress after every batch of chunks (about 1 s of work, at most every ``REPORT_EVERY_S``); a report
+  answers whether the job was asked to cancel, and the callback then raises, which stops the estimator between
+  batches.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import socket
+import sys
+import time
+import traceback
+
+REPORT_EVERY_S = 0.3
+"""Least time between two progress writes of one job (a batch lasts about a second)."""
+
+PATH_WARMUP_SCENE = {
+    "geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 1.0], "n_medium": 1.33},
+    "medium": {"scattering_per_cm": 5.0, "anisotropy": 0.5, "fluorophores": [
+        {"name": "dye", "concentration_M": 1e-5, "quantum_yield": 0.5,
+         "extinction": {"wavelength_nm": [400.0, 600.0], "per_M_per_cm": [1e4, 1e4]},
+         "emission": {"wavelength_nm": [500.0, 520.0, 540.0], "relative": [0.0, 1.0, 0.0]}}]},
+    "source": {"kind": "pencil", "wavelength_nm": 450.0},
+    "detectors": [{"name": "side", "face": "+y"}],
+    "spectral_grid": {"start_nm": 440, "stop_nm": 560, "step_nm": 10},
+    "max_fluorescence_events": 1, "estimator": "path_fluorescence", "photons": 20,
+}
+"""A tiny scene that compiles the path-fluorescence kernel (``simulator.api.warmup`` compiles the forward one)."""
+
+
+def worker_name(index: int) -> str:
+    """This process's name in the jobs table: ``host:pid:index``."""
+    return f"{socket.gethostname()[:60]}:{os.getpid()}:{index}"
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to kill this process when its parent dies (no-op elsewhere)."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def warm_up() -> float:
+    """Compile or load both estimators' kernels; returns the seconds taken."""
+    from simulator.api import simulate, warmup
+
+    t0 = time.perf_counter()
+    warmup()
+    simulate(PATH_WARMUP_SCENE)
+    return time.perf_counter() - t0
+
+
+class ParentGone(Exception):
+    """The HTTP process is gone: stop at once."""
+
+
+class Reporter:
+    """The progress callback of one job: writes progress, raises to stop the job.
+
+    Raises (from ``__call__``) :class:`~service.jobs.JobCancelled` when the job was asked to cancel,
+    :class:`~service.jobs.JobStopped` when it ran past ``max_job_seconds`` or is no longer this worker's, and
+    :class:`ParentGone` when the service process died.
+    """
+
+    def __init__(self, store, job_id: str, worker: str, parent_pid: int, max_seconds: float):
+        self.store, self.job_id, self.worker, self.parent_pid = store, job_id, worker, parent_pid
+        self.max_seconds = max_seconds
+        self.t0 = time.monotonic()
+        self.last = -1.0
+        self.cancel = False
+        self.lost = False
+
+    def cancelled(self) -> bool:
+        """Whether the job was asked to cancel (as of the last report)."""
+        return self.cancel
+
+    def __call__(self, fraction: float, stage: str | None = None) -> None:
+        from .jobs import JobCancelled, JobStopped
+
+        if os.getppid() != self.parent_pid:
+            raise ParentGone("the service process is gone")
+        now = time.monotonic()
+        if now - self.t0 > self.max_seconds:
+            raise JobStopped(f"stopped after {self.max_seconds:g} s: the longest a job may run on this service "
+                             "(FLUOROSIM_MAX_JOB_SECONDS)")
+        if now - self.last < REPORT_EVERY_S and fraction < 1.0:
+            return
+        self.last = now
+        answer = self.store.report(self.job_id, self.worker, fraction, stage)
+        if answer is None:
+            self.lost = True
+            raise JobStopped("the job is no longer running on this worker")
+        if answer:
+            self.cancel = True
+            raise JobCancelled("cancelled on request")
+
+
+def run_one(store, claimed, worker: str, parent_pid: int, settings) -> str:
+    """Run a claimed job to its end and store the outcome; returns the final status."""
+    from .jobs import JobCancelled, JobStopped, execute
+
+    log = logging.getLogger("fluorosim.worker")
+    rep = Reporter(store, claimed.id, worker, parent_pid, settings.max_job_seconds)
+    try:
+        rep(0.0)  # a job cancelled between its claim and now stops here
+        result = execute(claimed.kind, claimed.request, rep, threads=settings.threads_per_job)
+    except JobCancelled:
+        store.finish(claimed.id, worker, "cancelled", error="cancelled on request while running")
+        return "cancelled"
+    except JobStopped as exc:
+        if not rep.lost:
+            store.finish(claimed.id, worker, "failed", error=str(exc))
+        return "failed"
+    except ParentGone:
+        raise
+    except Exception as exc:  # the job's own failure: record it, keep the worker
+        log.warning("job %s failed:\n%s", claimed.id, traceback.format_exc())
+        store.finish(claimed.id, worker, "failed", error=f"{type(exc).__name__}: {exc}")
+        return "failed"
+    ok = store.finish(claimed.id, worker, "succeeded", result=result)
+    return "succeeded" if ok else "dropped"
+
+
+def worker_main(index: int, settings_json: str, ready_queue, wake, parent_pid: int) -> None:
+    """Entry point of a worker process (see the module docstring)."""
+    _die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group; the service stops workers
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s worker %(process)d %(levelname)s %(message)s")
+    from .settings import Settings
+
+    settings = Settings.model_validate_json(settings_json)
+    os.environ["FLUOROSIM_DATABASE_URL"] = settings.database_url
+    import numba
+
+    numba.set_num_threads(max(1, min(settings.threads_per_job, numba.config.NUMBA_NUM_THREADS)))
+    settings = settings.model_copy(update={"threads_per_job": numba.get_num_threads()})
+    from spectra_db.engine import get_engine
+
+    from .store import JobStore
+
+    store = JobStore(get_engine(settings.database_url))
+    name = worker_name(index)
+    seconds = warm_up() if settings.warmup else 0.0
+    ready_queue.put(("ready", index, os.getpid(), seconds))
+    while os.getppid() == parent_pid:
+        wake.clear()
+        try:
+            claimed = store.claim(name)
+        except Exception:  # the database is briefly unavailable (locked, restarting): try again
+            logging.getLogger("fluorosim.worker").warning("claim failed:\n%s", traceback.format_exc())
+            claimed = None
+        if claimed is None:
+            wake.wait(settings.poll_interval_s)
+            continue
+        try:
+            run_one(store, claimed, name, parent_pid, settings)
+        except ParentGone:
+            return
