@@ -1,0 +1,167 @@
+"""Jobs run by a real worker process (spawned and warmed up by the service): progress events, results with
+provenance identical to an in-process run of the same scene and seed, CSV, plot, the cache, cancellation of a
+running job, a worker that dies, and the worker's progress callback.
+
+Reference for the results: :func:`simulator.simulate` of the same validated scene in the test process (a seed
+fixes the result bit for bit at any thread count, README "Reproducibility").
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+
+import pytest
+from service_support import LONG_SCENE, SMALL_SCENE, make_settings, scene, started, wait_for, wait_job
+
+from simulator import simulate
+from simulator.api import scene_sha256
+from simulator.scene import Scene
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("service-jobs")
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+
+    with TestClient(create_app(make_settings(tmp, workers=1, warmup=True, cancel_grace_s=8.0))) as c:
+        first = c.get("/ready")
+        c.first_ready = (first.status_code, first.json(), first.headers.get("Retry-After"))
+        wait_for(lambda: c.get("/ready").status_code == 200, 180, what="/ready")
+        yield c
+
+
+def test_ready_is_503_until_the_worker_has_warmed_up(client):
+    status, body, retry = client.first_ready
+    assert status == 503 and body["status"] == "starting" and body["kernels"] is False and retry == "5"
+    ready = client.get("/ready").json()
+    assert ready["kernels"] and ready["workers_ready"] == 1 and len(ready["warmup_s"]) == 1
+
+
+def test_a_simulation_runs_with_progress_events_and_its_result_is_the_in_process_result(client):
+    sc = scene(LONG_SCENE, photons=150_000, seed=11)
+    job = client.post("/simulations", json=sc).json()
+    r = client.get(f"/jobs/{job['id']}/events")  # the test client returns once the stream has ended
+    events = []
+    for block in r.text.split("\n\n"):
+        lines = dict(line.split(": ", 1) for line in block.splitlines() if not line.startswith(":") and ": " in line)
+        if "event" in lines:
+            events.append((lines["event"], json.loads(lines["data"])))
+    assert events[-1][0] == "end" and events[-1][1]["status"] == "succeeded"
+    assert all(name == "progress" for name, _ in events[:-1])
+    running = [d["progress"] for name, d in events if d["status"] == "running"]
+    assert len(running) >= 2 and running == sorted(running) and 0 < max(running) < 1  # progress between batches
+    done = client.get(f"/jobs/{job['id']}").json()
+    assert done["progress"] == 1.0 and done["attempts"] == 1 and done["started_at"] <= done["finished_at"]
+
+    body = client.get(f"/jobs/{job['id']}/result").json()
+    assert body["job_id"] == job["id"] and body["kind"] == "simulation"
+    result = body["result"]
+    validated = Scene.model_validate(sc)
+    p = result["provenance"]
+    assert p["seed"] == 11 and p["photons"] == 150_000 and p["scene_sha256"] == scene_sha256(validated)
+    assert p["estimator"] == "forward" and p["threads"] == 1
+    local = json.loads(simulate(validated, threads=1).model_dump_json())
+    for key in ("ledger", "ledger_stderr", "energy_ledger", "detectors", "work", "provenance"):
+        assert result[key] == local[key], key
+
+    csv = client.get(f"/jobs/{job['id']}/result", params={"format": "csv"})
+    assert csv.headers["content-type"].startswith("text/csv")
+    rows = csv.text.strip().splitlines()
+    assert rows[0].startswith("detector,wavelength_nm,photons_per_nm,")
+    assert len(rows) == 2 and rows[1].split(",")[0] == "below"
+    assert float(rows[1].split(",")[2]) == result["detectors"]["below"]["photons_per_nm"][0]
+
+    png = client.get(f"/jobs/{job['id']}/plot.png")
+    assert png.headers["content-type"] == "image/png" and png.content[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(png.content) > 10_000
+
+    # the identical scene and seed: the finished job, not a new run
+    again = client.post("/simulations", json=sc)
+    assert again.status_code == 200 and again.json()["cached"] is True and again.json()["id"] == job["id"]
+    assert again.headers["Location"] == f"/jobs/{job['id']}"
+    assert client.get("/jobs", params={"status": "succeeded"}).json()["total"] == 1
+
+
+def test_a_path_fluorescence_scene_by_dye_id_runs(client):
+    sc = {"geometry": {"kind": "cuvette", "inner_size_cm": [1, 1, 1], "n_medium": 1.33},
+          "medium": {"fluorophores": [{"dye": "egfp", "concentration_M": 1e-6}],
+                     "scattering_per_cm": 5.0},
+          "source": {"kind": "pencil", "wavelength_nm": 488}, "detectors": [{"name": "side", "face": "+y"}],
+          "spectral_grid": {"start_nm": 450, "stop_nm": 650, "step_nm": 5}, "photons": 2000, "seed": 5,
+          "max_fluorescence_events": 1, "estimator": "path_fluorescence"}
+    r = client.post("/simulations", json=sc)
+    assert r.status_code == 202, r.text
+    done = wait_job(client, r.json()["id"])
+    assert done["status"] == "succeeded", done
+    job = done
+    result = client.get(f"/jobs/{job['id']}/result").json()["result"]
+    assert result["provenance"]["estimator"] == "path_fluorescence"
+    assert [r["id"] for r in result["provenance"]["records"]] == ["egfp", "egfp"]
+    assert result["detectors"]["side"]["fluorescence_total"] > 0
+
+
+def test_a_running_job_is_cancelled_within_a_few_seconds(client):
+    job = client.post("/simulations", json=scene(LONG_SCENE, seed=21)).json()
+    wait_for(lambda: client.get(f"/jobs/{job['id']}").json()["progress"] > 0, 60, what="progress")
+    t0 = time.monotonic()
+    r = client.post(f"/jobs/{job['id']}/cancel")
+    assert r.status_code == 202 and r.json()["status"] == "running" and r.json()["cancel_requested"] is True
+    done = wait_job(client, job["id"], timeout=30)
+    latency = time.monotonic() - t0
+    assert done["status"] == "cancelled" and done["error"] == "cancelled on request while running"
+    assert latency < 5.0, latency
+    assert 0 < done["progress"] < 1
+    assert client.get(f"/jobs/{job['id']}/result").status_code == 409
+    # the worker goes on with the next job
+    nxt = client.post("/simulations", json=scene(SMALL_SCENE, seed=22)).json()
+    assert wait_job(client, nxt["id"])["status"] == "succeeded"
+
+
+def test_a_worker_that_dies_fails_its_job_with_the_reason_and_is_replaced(client):
+    state = client.app.state.service
+    job = client.post("/simulations", json=scene(LONG_SCENE, seed=31)).json()
+    wait_for(lambda: client.get(f"/jobs/{job['id']}").json()["progress"] > 0, 60, what="progress")
+    pid = state.pool.procs[0].pid
+    os.kill(pid, signal.SIGKILL)
+    done = wait_job(client, job["id"], timeout=30)
+    assert done["status"] == "failed" and "worker process died (killed by signal 9)" in done["error"]
+    wait_for(lambda: state.pool.procs[0].pid != pid and state.pool.workers_ready == 1, 120, what="a new worker")
+    nxt = client.post("/simulations", json=scene(SMALL_SCENE, seed=32)).json()
+    assert wait_job(client, nxt["id"])["status"] == "succeeded"
+
+
+# ---------------------------------------------------------------------------------------------- the worker's parts
+class FakeStore:
+    def __init__(self, answers):
+        self.answers = list(answers)
+        self.reports = []
+
+    def report(self, job_id, worker, fraction, stage=None):
+        self.reports.append(fraction)
+        return self.answers.pop(0)
+
+
+def test_the_progress_callback_stops_a_job_for_each_reason():
+    from service.jobs import JobCancelled, JobStopped
+    from service.worker import ParentGone, Reporter
+
+    me = os.getpid()
+    rep = Reporter(FakeStore([False, True]), "j", "w", os.getppid(), 3600)
+    rep(0.1)
+    rep(0.2)  # within REPORT_EVERY_S of the last report: not written
+    assert rep.store.reports == [0.1]
+    time.sleep(0.35)
+    with pytest.raises(JobCancelled):
+        rep(0.3)
+    assert rep.cancelled()
+    with pytest.raises(JobStopped, match="no longer running on this worker"):
+        Reporter(FakeStore([None]), "j", "w", os.getppid(), 3600)(0.5)
+    with pytest.raises(JobStopped, match="FLUOROSIM_MAX_JOB_SECONDS"):
+        Reporter(FakeStore([False]), "j", "w", os.getppid(), 0.0)(0.5)
+    with pytest.raises(ParentGone):
+        Reporter(FakeStore([False]), "j", "w", me + 10**6, 3600)(0.5)
