@@ -219,6 +219,10 @@ def _install_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(_request: Request, exc: StarletteHTTPException):
+        if exc.status_code == 400 and exc.detail == "There was an error parsing the body":
+            # FastAPI's answer to a body that is not UTF-8 JSON: invalid input like any other (422)
+            msg = "not valid JSON (or not UTF-8 text)"
+            return _error(422, f"invalid request: body: {msg}", [{"field": "body", "message": msg}])
         return _error(exc.status_code, str(exc.detail), headers=getattr(exc, "headers", None))
 
     @app.exception_handler(OperationalError)
