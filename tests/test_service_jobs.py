@@ -54,7 +54,8 @@ def test_a_simulation_runs_with_progress_events_and_its_result_is_the_in_process
     assert events[-1][0] == "end" and events[-1][1]["status"] == "succeeded"
     assert all(name == "progress" for name, _ in events[:-1])
     running = [d["progress"] for name, d in events if d["status"] == "running"]
-    assert len(running) >= 2 and running == sorted(running) and 0 < max(running) < 1  # progress between batches
+    assert len(running) >= 2 and running == sorted(running)
+    assert running[0] == 0.0 and 0 < running[1] < 1  # progress reported between batches
     done = client.get(f"/jobs/{job['id']}").json()
     assert done["progress"] == 1.0 and done["attempts"] == 1 and done["started_at"] <= done["finished_at"]
 
