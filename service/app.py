@@ -68,6 +68,8 @@ class ServiceState:
         self.recovered: dict[str, int] = {}
         self.stopping = False
         self.spectra_cache = LRU(512)
+        self.latest_versions: dict[str, tuple[int, float]] = {}
+        """Newest version of a record id, and when it was looked up (``service.routes.dyes.LATEST_TTL_S``)."""
         self.plot_cache = LRU(64)
         self.tasks: list[asyncio.Task] = []
 

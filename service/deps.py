@@ -1,4 +1,8 @@
-"""Typed FastAPI dependencies: the shared state, the settings, the job store and the spectra repository."""
+"""Typed FastAPI dependencies: the shared state, the settings, the job store and the spectra repository.
+
+They are ``async`` because they do no I/O: FastAPI runs a plain ``def`` dependency in its thread pool, which would
+cost a thread hop per dependency and request.
+"""
 
 from __future__ import annotations
 
@@ -15,7 +19,7 @@ from .settings import Settings
 from .store import JobStore
 
 
-def get_state(request: Request) -> ServiceState:
+async def get_state(request: Request) -> ServiceState:
     """The service's shared state."""
     return request.app.state.service
 
@@ -23,7 +27,7 @@ def get_state(request: Request) -> ServiceState:
 StateDep = Annotated[ServiceState, Depends(get_state)]
 
 
-def get_settings(state: StateDep) -> Settings:
+async def get_settings(state: StateDep) -> Settings:
     """The settings the service runs with."""
     return state.settings
 
@@ -34,14 +38,14 @@ def _starting(state: ServiceState) -> Busy:
                 headers={"Retry-After": str(state.settings.retry_after_s)})
 
 
-def get_store(state: StateDep) -> JobStore:
+async def get_store(state: StateDep) -> JobStore:
     """The job store; 503 while the database is being migrated."""
     if not state.db_ready or state.store is None:
         raise _starting(state)
     return state.store
 
 
-def get_repo(state: StateDep) -> SpectraRepository:
+async def get_repo(state: StateDep) -> SpectraRepository:
     """The spectra repository; 503 while the database is being migrated."""
     if not state.db_ready or state.repo is None:
         raise _starting(state)

@@ -52,6 +52,9 @@ class Settings(BaseSettings):
     poll_interval_s : float
         How often an idle worker looks for queued jobs (a submission also wakes it at once), and how often a
         progress stream looks at its job.
+    worker_nice : int
+        Niceness added to the worker processes (0 to 19): simulations yield the CPU to the HTTP process, so that
+        queries stay fast on a machine whose cores the workers keep busy.
     warmup : bool
         Compile (or load from the numba cache) the kernels in every worker before it takes jobs; ``/ready``
         answers 503 until it is done.
@@ -78,6 +81,7 @@ class Settings(BaseSettings):
     max_attempts: Annotated[int, Field(ge=1)] = 3
     cancel_grace_s: Annotated[float, Field(gt=0)] = 10.0
     poll_interval_s: Annotated[float, Field(gt=0, le=10)] = 0.25
+    worker_nice: Annotated[int, Field(ge=0, le=19)] = 10
     warmup: bool = True
     max_interactions_per_photon: Annotated[int, Field(ge=10)] = 10_000_000
     max_detector_bins: Annotated[int, Field(ge=1)] = 200_000

@@ -97,14 +97,14 @@ class JobStore:
     def find_same(self, kind: str, cache_key: str, code_version: str) -> JobRow | None:
         """A job of the same input and code version that succeeded (preferred) or is still queued or running."""
         with Session(self.engine) as s:
-            q = (select(Job).where(Job.kind == kind, Job.cache_key == cache_key, Job.code_version == code_version)
-                 .order_by(Job.created_at.desc()))
-            done = s.scalars(q.where(Job.status == "succeeded").limit(1)).first()
-            if done is not None:
-                return JobRow.of(done)
-            active = s.scalars(q.where(Job.status.in_(("queued", "running")), Job.cancel_requested.is_(False))
-                               .limit(1)).first()
-            return JobRow.of(active) if active is not None else None
+            rows = s.scalars(select(Job).where(Job.cache_key == cache_key)).all()  # indexed; a few rows at most
+        rows = sorted((r for r in rows if r.kind == kind and r.code_version == code_version),
+                      key=lambda r: _utc(r.created_at), reverse=True)
+        done = next((r for r in rows if r.status == "succeeded"), None)
+        if done is not None:
+            return JobRow.of(done)
+        active = next((r for r in rows if r.status in ("queued", "running") and not r.cancel_requested), None)
+        return JobRow.of(active) if active is not None else None
 
     def get(self, job_id: str) -> JobRow:
         """One job; raises :class:`JobNotFound`."""

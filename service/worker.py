@@ -147,6 +147,11 @@ def worker_main(index: int, settings_json: str, ready_queue, wake, parent_pid: i
     from .settings import Settings
 
     settings = Settings.model_validate_json(settings_json)
+    if settings.worker_nice:
+        try:
+            os.nice(settings.worker_nice)
+        except OSError:
+            pass
     os.environ["FLUOROSIM_DATABASE_URL"] = settings.database_url
     import numba
 

@@ -167,6 +167,7 @@ def test_spectra_measured_resampled_and_csv(client, repo):
     ({"start_nm": 400, "stop_nm": 300, "step_nm": 1}, "stop_nm", "must be >= start_nm (400)"),
     ({"start_nm": 200, "stop_nm": 100_000, "step_nm": 0.5}, "step_nm", "at most 100,000"),
     ({"step_nm": 0, "start_nm": 400, "stop_nm": 500}, "step_nm", "greater than 0"),
+    ({"step_nm": 5e-324, "start_nm": 400, "stop_nm": 500}, "step_nm", "too many points"),
     ({"role": "smell"}, "role", "'excitation'"),
     ({"variant": "pope_fry_1997"}, "variant", "give role too"),
 ])

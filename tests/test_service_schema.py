@@ -8,6 +8,8 @@ minute.
 
 from __future__ import annotations
 
+import os
+
 import pytest
 import schemathesis
 from schemathesis import GenerationMode
@@ -24,7 +26,8 @@ from service_support import make_settings, wait_for
 
 from service.app import create_app
 
-MAX_EXAMPLES = 25
+MAX_EXAMPLES = int(os.environ.get("FLUOROSIM_SCHEMA_EXAMPLES", "25"))
+"""Examples per operation and mode (raise it to hunt for problems: FLUOROSIM_SCHEMA_EXAMPLES=500)."""
 
 
 @pytest.fixture(scope="module")

@@ -10,8 +10,10 @@ version of an id is looked up per request (one indexed query).
 
 from __future__ import annotations
 
+import asyncio
 import math
 import tempfile
+import time
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -105,12 +107,13 @@ def _grid(start: float | None, stop: float | None, step: float | None, limit: in
     if stop < start:
         msg = f"must be >= start_nm ({start:g}) (got {stop:g})"
         raise InputError(f"invalid query: stop_nm: {msg}", [{"field": "stop_nm", "message": msg}])
-    points = math.floor((stop - start) / step * (1 + 1e-12) + 1e-9) + 1
-    if points > limit:
-        msg = (f"{points:,} points from {start:g} to {stop:g} nm; at most {limit:,} on this service "
-               "(FLUOROSIM_MAX_RESAMPLE_POINTS)")
+    span = (stop - start) / step * (1 + 1e-12) + 1e-9  # inf for a step of 1e-320 nm
+    if not span < limit:
+        shown = f"{math.floor(span) + 1:,}" if math.isfinite(span) else "too many"
+        msg = (f"{shown} points from {start:g} to {stop:g} nm in steps of {step:g} nm; at most {limit:,} on this "
+               "service (FLUOROSIM_MAX_RESAMPLE_POINTS)")
         raise InputError(f"invalid query: step_nm: {msg}", [{"field": "step_nm", "message": msg}])
-    return start + step * np.arange(points)
+    return start + step * np.arange(math.floor(span) + 1)
 
 
 def _wants_csv(accept: str | None) -> bool:
@@ -142,11 +145,49 @@ def _csv(spectra: list[SpectrumPublic]) -> bytes:
     return ("\n".join(lines) + "\n").encode()
 
 
+LATEST_TTL_S = 1.0
+"""How long the newest version of an id is remembered (an import through this service forgets it at once; one
+by another process, e.g. ``fluorosim dyes import``, is seen within this time)."""
+
+
+async def _latest(state, repo, record_id: str) -> int:
+    hit = state.latest_versions.get(record_id)
+    now = time.monotonic()
+    if hit is not None and now - hit[1] < LATEST_TTL_S:
+        return hit[0]
+    versions = await asyncio.to_thread(repo.versions, record_id)
+    if not versions:
+        await asyncio.to_thread(_get, repo, record_id, None)  # raises 404 with the known ids
+    state.latest_versions[record_id] = (versions[-1], now)
+    return versions[-1]
+
+
+def _build_spectra(repo, record_id: str, version: int, role, variant, grid, resampling, csv: bool) -> bytes:
+    rec = _get(repo, record_id, version)
+    chosen = [s for s in rec.spectra if (role is None or s.role == role) and (variant is None or s.variant == variant)]
+    if role is not None and not chosen:
+        try:
+            repo.spectrum(record_id, role, variant, version)  # raises with the roles / variants it has
+        except SpectrumNotFound as exc:
+            raise NotFound(str(exc)) from None
+    spectra = [repo.spectrum(record_id, s.role, s.variant, version) for s in chosen]
+    if grid is not None:
+        from spectra_db import resample
+
+        g = grid.tolist()
+        spectra = [s.model_copy(update={"wavelength_nm": g, "values": resample(s.wavelength_nm, s.values, grid)[0]
+                                        .tolist(), "n_points": len(g)}) for s in spectra]
+    if csv:
+        return _csv(spectra)
+    return DyeSpectraPublic(id=rec.id, version=rec.version, resampling=resampling,
+                            spectra=spectra).model_dump_json().encode()
+
+
 @router.get("/dyes/{record_id}/spectra", response_model=DyeSpectraPublic,
             responses={**ERRORS, 200: {"content": {"text/csv": {"schema": {"type": "string"}}},
                                        "description": "The spectra (JSON, or CSV with `Accept: text/csv`: "
                                                       "role,variant,units,wavelength_nm,value)."}})
-def get_spectra(
+async def get_spectra(
     record_id: str,
     repo: RepoDep,
     state: StateDep,
@@ -161,45 +202,26 @@ def get_spectra(
 ):
     """A record's spectra (all, those of ``role``, or one ``role`` and ``variant``), measured or resampled onto
     ``start_nm, start_nm + step_nm, ... <= stop_nm`` by linear interpolation (zero outside the measured range;
-    ``range_nm`` stays the measured range). ``Accept: text/csv`` gives CSV."""
+    ``range_nm`` stays the measured range). ``Accept: text/csv`` gives CSV.
+
+    Stored versions never change, so responses are cached by id, version and query: a repeated query costs no
+    database work (``async``, no thread hop)."""
     grid = _grid(start_nm, stop_nm, step_nm, settings.max_resample_points)
     if variant is not None and role is None:
         msg = "a variant is chosen within a role: give role too"
         raise InputError(f"invalid query: variant: {msg}", [{"field": "variant", "message": msg}])
     csv = _wants_csv(accept)
-    resolved = version
-    if resolved is None:
-        versions = repo.versions(record_id)
-        if not versions:
-            _get(repo, record_id, None)  # raises 404 with the known ids
-        resolved = versions[-1]
+    media = "text/csv" if csv else "application/json"
+    resolved = version if version is not None else await _latest(state, repo, record_id)
     key = (record_id, resolved, role, variant, start_nm, stop_nm, step_nm, csv)
-    cached = state.spectra_cache.get(key)
-    if cached is not None:
-        return Response(cached, media_type="text/csv" if csv else "application/json")
-    rec = _get(repo, record_id, resolved)
-    chosen = [s for s in rec.spectra if (role is None or s.role == role) and (variant is None or s.variant == variant)]
-    if role is not None and not chosen:
-        try:
-            repo.spectrum(record_id, role, variant, resolved)  # raises with the roles / variants it has
-        except SpectrumNotFound as exc:
-            raise NotFound(str(exc)) from None
-    spectra = [repo.spectrum(record_id, s.role, s.variant, resolved) for s in chosen]
-    resampling = None
-    if grid is not None:
-        from spectra_db import resample
-
-        g = grid.tolist()
-        spectra = [s.model_copy(update={"wavelength_nm": g, "values": resample(s.wavelength_nm, s.values, grid)[0]
-                                        .tolist(), "n_points": len(g)}) for s in spectra]
-        resampling = Resampling(start_nm=start_nm, stop_nm=stop_nm, step_nm=step_nm, points=len(g))
-    if csv:
-        body = _csv(spectra)
-    else:
-        body = DyeSpectraPublic(id=rec.id, version=rec.version, resampling=resampling,
-                                spectra=spectra).model_dump_json().encode()
-    state.spectra_cache.put(key, body)
-    return Response(body, media_type="text/csv" if csv else "application/json")
+    body = state.spectra_cache.get(key)
+    if body is None:
+        resampling = None if grid is None else Resampling(start_nm=start_nm, stop_nm=stop_nm, step_nm=step_nm,
+                                                          points=len(grid))
+        body = await asyncio.to_thread(_build_spectra, repo, record_id, resolved, role, variant, grid, resampling,
+                                       csv)
+        state.spectra_cache.put(key, body)
+    return Response(body, media_type=media)
 
 
 def _file_name(f: SpectrumFile, role: str) -> str:
@@ -217,7 +239,7 @@ def _file_name(f: SpectrumFile, role: str) -> str:
                         422: {"model": ErrorPublic, "description": "Invalid record or spectrum file: the field, row "
                                                                    "and rule (the rules of `fluorosim dyes import`)."},
                         503: ERRORS[503]})
-def import_dye(body: DyeCreate, repo: RepoDep, response: Response):
+def import_dye(body: DyeCreate, repo: RepoDep, state: StateDep, response: Response):
     """Import a fluorophore from its excitation and emission spectra, with the validation of
     ``fluorosim dyes import`` (one transaction; an existing id needs ``new_version``; old versions never change)."""
     from spectra_db.importers import build_fluorophore
@@ -256,5 +278,6 @@ def import_dye(body: DyeCreate, repo: RepoDep, response: Response):
         raise Conflict(str(exc), [{"field": "id", "message": str(exc)}]) from None
     except SpectraError as exc:
         raise Conflict(str(exc)) from None
+    state.latest_versions.pop(rec.id, None)
     response.headers["Location"] = f"/dyes/{rec.id}?version={rec.version}"
     return rec

@@ -10,6 +10,7 @@ A submission is validated here (the scene, with dyes resolved, and the service's
 from __future__ import annotations
 
 import asyncio
+import functools
 import json
 import time
 from typing import Annotated, Literal
@@ -55,10 +56,16 @@ def _row(store, job_id: str) -> JobRow:
         raise NotFound(str(exc)) from None
 
 
-def _submit(sub, state, store, response: Response) -> JobPublic:
+@functools.cache
+def code_version() -> str:
+    """The installed fluorosim version (cached: reading package metadata costs milliseconds)."""
     from simulator.api import package_version
 
-    version = package_version()
+    return package_version()
+
+
+def _submit(sub, state, store, response: Response) -> JobPublic:
+    version = code_version()
     same = store.find_same(sub.kind, sub.cache_key, version)
     if same is not None:
         response.headers["Location"] = f"/jobs/{same.id}"

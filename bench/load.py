@@ -1,0 +1,323 @@
+"""Load on the HTTP service over loopback: requests/s and latency percentiles while a simulation job runs.
+
+Usage::
+
+    python bench/load.py [--rate 200] [--requests 4000] [--submit-rate 50] [--submissions 500]
+                         [--connections 8] [--url http://127.0.0.1:8000] [--json]
+
+Without ``--url`` it starts ``fluorosim serve`` itself (one worker, a temporary SQLite database, the queue limit
+raised so that submissions are not refused) and stops it at the end. Then:
+
+1. a long simulation job is submitted and the bench waits until it is running (its worker keeps one core busy
+   for the whole measurement: the target condition "while a simulation job runs"); the job is checked to be
+   still running at the end;
+2. ``GET /dyes/{id}/spectra`` (default ``egfp``) at ``--rate`` requests/s, ``--requests`` requests;
+3. ``POST /simulations`` (a small scene, a new seed each time, so each is a new job) at ``--submit-rate``
+   requests/s, ``--submissions`` requests.
+
+Requests are sent open-loop: request i is due at ``t0 + i / rate`` whatever happened to the earlier ones, over a
+pool of keep-alive HTTP/1.1 connections (a minimal asyncio client, so the load generator itself costs little).
+Latency is reported two ways: from the moment a request was due ("scheduled": includes any wait for a free
+connection or for the client's own event loop, so a stalled server cannot hide behind fewer requests; this is
+the figure to compare with a target), and from the moment it was written ("service"). Everything runs on this
+machine: the bench client, the HTTP process and the worker share its cores, and the CPU the bench saw used by
+other processes is reported with the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+from urllib.parse import urlsplit
+
+LONG_SCENE = {
+    "geometry": {"kind": "slab", "thickness_cm": 1.0, "n_medium": 1.33},
+    "medium": {"scattering_per_cm": 100.0, "absorption_per_cm": 0.01, "anisotropy": 0.9},
+    "source": {"kind": "pencil", "wavelength_nm": 500.0},
+    "detectors": [{"name": "below", "face": "bottom"}],
+    "spectral_grid": {"start_nm": 500, "stop_nm": 500, "step_nm": 1},
+    "photons": 50_000_000, "seed": 12345,
+}
+SMALL_SCENE = {
+    "geometry": {"kind": "slab", "thickness_cm": 0.1, "n_medium": 1.4},
+    "medium": {"scattering_per_cm": 20.0, "absorption_per_cm": 2.0, "anisotropy": 0.8},
+    "source": {"kind": "pencil", "wavelength_nm": 500.0},
+    "detectors": [{"name": "below", "face": "bottom"}],
+    "spectral_grid": {"start_nm": 490, "stop_nm": 510, "step_nm": 5},
+    "photons": 1000,
+}
+
+
+# ---------------------------------------------------------------------------------------------- a tiny client
+class Connection:
+    """One keep-alive HTTP/1.1 connection."""
+
+    def __init__(self, host: str, port: int):
+        self.host, self.port = host, port
+        self.reader = self.writer = None
+
+    async def open(self) -> None:
+        self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
+        sock = self.writer.get_extra_info("socket")
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+    async def request(self, method: str, path: str, body: bytes | None = None) -> tuple[int, bytes, float]:
+        """Send a request; returns (status, body, time it was written)."""
+        if self.writer is None:
+            await self.open()
+        head = f"{method} {path} HTTP/1.1\r\nHost: {self.host}\r\n"
+        if body is not None:
+            head += f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n"
+        data = (head + "\r\n").encode() + (body or b"")
+        sent = time.perf_counter()
+        self.writer.write(data)
+        await self.writer.drain()
+        status_line = await self.reader.readline()
+        if not status_line:
+            raise ConnectionError("the server closed the connection")
+        status = int(status_line.split()[1])
+        length, close = 0, False
+        while True:
+            line = await self.reader.readline()
+            if line in (b"\r\n", b"\n", b""):
+                break
+            k, _, v = line.decode("latin-1").partition(":")
+            k = k.strip().lower()
+            if k == "content-length":
+                length = int(v.strip())
+            elif k == "connection" and v.strip().lower() == "close":
+                close = True
+        payload = await self.reader.readexactly(length) if length else b""
+        if close:
+            self.close()
+        return status, payload, sent
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+        self.reader = self.writer = None
+
+
+async def run_load(url: str, method: str, make_path, make_body, rate: float, n: int, connections: int) -> dict:
+    """Send ``n`` requests open-loop at ``rate`` per second over ``connections`` keep-alive connections."""
+    u = urlsplit(url)
+    pool: asyncio.Queue = asyncio.Queue()
+    for _ in range(connections):
+        c = Connection(u.hostname, u.port or 80)
+        await c.open()
+        pool.put_nowait(c)
+    scheduled, service, statuses, errors = [], [], {}, []
+    tasks = []
+
+    async def one(i: int, due: float) -> None:
+        conn = await pool.get()
+        try:
+            status, _, sent = await conn.request(method, make_path(i), make_body(i))
+            done = time.perf_counter()
+            scheduled.append(done - due)
+            service.append(done - sent)
+            statuses[status] = statuses.get(status, 0) + 1
+        except (OSError, ConnectionError, asyncio.IncompleteReadError, ValueError) as exc:
+            errors.append(f"{type(exc).__name__}: {exc}")
+            conn.close()
+        finally:
+            pool.put_nowait(conn)
+
+    t0 = time.perf_counter() + 0.05
+    for i in range(n):
+        due = t0 + i / rate
+        delay = due - time.perf_counter()
+        if delay > 0:
+            await asyncio.sleep(delay)
+        tasks.append(asyncio.create_task(one(i, due)))
+    await asyncio.gather(*tasks)
+    elapsed = time.perf_counter() - t0
+    while not pool.empty():
+        pool.get_nowait().close()
+    return {"requests": n, "target_rate": rate, "achieved_rate": len(scheduled) / elapsed, "elapsed_s": elapsed,
+            "statuses": statuses, "errors": len(errors), "first_errors": errors[:3],
+            "scheduled_ms": percentiles(scheduled), "service_ms": percentiles(service)}
+
+
+def percentiles(xs: list[float]) -> dict:
+    """p50, p90, p99, p99.9 and max, in milliseconds."""
+    if not xs:
+        return {}
+    s = sorted(xs)
+
+    def q(p: float) -> float:
+        return 1000 * s[min(len(s) - 1, int(round(p * (len(s) - 1))))]
+
+    return {"p50": q(0.5), "p90": q(0.9), "p99": q(0.99), "p99.9": q(0.999), "max": 1000 * s[-1]}
+
+
+# ---------------------------------------------------------------------------------------------- the machine
+def cpu_busy() -> tuple[float, float]:
+    """(busy jiffies, total jiffies) of the whole machine, from /proc/stat."""
+    try:
+        fields = [float(x) for x in Path("/proc/stat").read_text().splitlines()[0].split()[1:]]
+    except OSError:
+        return 0.0, 0.0
+    idle = fields[3] + (fields[4] if len(fields) > 4 else 0.0)
+    return sum(fields) - idle, sum(fields)
+
+
+def proc_cpu(pids: list[int]) -> float:
+    """CPU seconds (user + system) of the processes ``pids`` and their children, from /proc."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for pid in pids:
+        try:
+            parts = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            total += sum(float(x) for x in parts[11:13]) / tick
+        except (OSError, IndexError):
+            pass
+    return total
+
+
+def children(pid: int) -> list[int]:
+    try:
+        return [int(x) for x in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+# ---------------------------------------------------------------------------------------------- the service
+def http(url: str, method: str = "GET", body: dict | None = None) -> tuple[int, dict]:
+    req = urllib.request.Request(url, data=json.dumps(body).encode() if body is not None else None, method=method,
+                                 headers={"content-type": "application/json"})
+    try:
+        with urllib.request.urlopen(req, timeout=30) as r:
+            return r.status, json.loads(r.read())
+    except urllib.error.HTTPError as e:
+        return e.code, json.loads(e.read() or b"{}")
+
+
+def start_service(port: int, tmp: str) -> subprocess.Popen:
+    env = {**os.environ, "FLUOROSIM_DATABASE_URL": f"sqlite:///{tmp}/load.db", "FLUOROSIM_MAX_QUEUE": "1000000",
+           "FLUOROSIM_WORKERS": "1"}
+    return subprocess.Popen([sys.executable, "-c", "from simulator.cli import app; app()", "serve", "--port", str(port),
+                             "--log-level", "warning"], env=env, start_new_session=True)
+
+
+def wait_ready(base: str, timeout: float = 300) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            if http(base + "/ready")[0] == 200:
+                return
+        except OSError:
+            pass
+        time.sleep(0.3)
+    raise SystemExit(f"{base}/ready did not answer 200 within {timeout} s")
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--url", help="A running service (default: start one).")
+    ap.add_argument("--rate", type=float, default=200.0, help="GET /dyes/{id}/spectra requests per second.")
+    ap.add_argument("--requests", type=int, default=4000)
+    ap.add_argument("--submit-rate", type=float, default=50.0, help="POST /simulations requests per second.")
+    ap.add_argument("--submissions", type=int, default=500)
+    ap.add_argument("--connections", type=int, default=8)
+    ap.add_argument("--dye", default="egfp")
+    ap.add_argument("--json", action="store_true", help="Print the figures as JSON.")
+    args = ap.parse_args(argv)
+    if min(args.rate, args.submit_rate) <= 0 or min(args.requests, args.submissions, args.connections) < 1:
+        ap.error("rates must be > 0 and counts >= 1")
+
+    proc = None
+    tmp = tempfile.mkdtemp(prefix="fluorosim-load-")
+    if args.url:
+        base = args.url.rstrip("/")
+    else:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        proc = start_service(port, tmp)
+        base = f"http://127.0.0.1:{port}"
+    try:
+        wait_ready(base)
+        status, job = http(base + "/simulations", "POST", {**LONG_SCENE, "seed": int(time.time()) % 100_000})
+        if status not in (200, 202):
+            raise SystemExit(f"could not submit the background job: {status} {job}")
+        deadline = time.monotonic() + 120
+        while http(f"{base}/jobs/{job['id']}")[1]["status"] != "running":
+            if time.monotonic() > deadline:
+                raise SystemExit("the background job did not start")
+            time.sleep(0.2)
+        http_pids = [proc.pid] if proc else []
+        worker_pids = children(proc.pid) if proc else []
+        http(f"{base}/dyes/{args.dye}/spectra")  # the first response fills the cache
+        out = {"machine": {"cpus": os.cpu_count(), "loadavg_before": os.getloadavg()}}
+        seed0 = int(time.time() * 1000) % 10**9
+
+        for name, kwargs in (
+            ("GET /dyes/{id}/spectra", dict(method="GET", make_path=lambda i: f"/dyes/{args.dye}/spectra",
+                                            make_body=lambda i: None, rate=args.rate, n=args.requests)),
+            ("POST /simulations", dict(method="POST", make_path=lambda i: "/simulations",
+                                       make_body=lambda i: json.dumps({**SMALL_SCENE, "seed": seed0 + i}).encode(),
+                                       rate=args.submit_rate, n=args.submissions)),
+        ):
+            busy0, total0 = cpu_busy()
+            own0, http0, work0 = time.process_time(), proc_cpu(http_pids), proc_cpu(worker_pids)
+            res = asyncio.run(run_load(base, connections=args.connections, **kwargs))
+            busy1, total1 = cpu_busy()
+            own1, http1, work1 = time.process_time(), proc_cpu(http_pids), proc_cpu(worker_pids)
+            wall = res["elapsed_s"]
+            machine = (busy1 - busy0) / (total1 - total0) * (os.cpu_count() or 1) if total1 > total0 else float("nan")
+            res["cpu"] = {"machine_busy_cpus": machine, "bench_client_cpus": (own1 - own0) / wall}
+            if proc:
+                res["cpu"]["http_process_cpus"] = (http1 - http0) / wall
+                res["cpu"]["http_cpu_ms_per_request"] = 1000 * (http1 - http0) / max(len(res["statuses"]) and
+                                                                                     res["requests"], 1)
+                res["cpu"]["worker_cpus"] = (work1 - work0) / wall
+                res["cpu"]["other_processes_cpus"] = (machine - res["cpu"]["bench_client_cpus"]
+                                                      - res["cpu"]["http_process_cpus"] - res["cpu"]["worker_cpus"])
+            out[name] = res
+        state = http(f"{base}/jobs/{job['id']}")[1]
+        out["background_job"] = {"id": job["id"], "status_at_end": state["status"], "progress_at_end": state["progress"]}
+        out["machine"]["loadavg_after"] = os.getloadavg()
+        http(f"{base}/jobs/{job['id']}/cancel", "POST")
+    finally:
+        if proc is not None:
+            proc.terminate()
+            try:
+                proc.wait(20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+    if args.json:
+        print(json.dumps(out, indent=1))
+    else:
+        print(f"machine: {out['machine']['cpus']} CPUs, load average before {out['machine']['loadavg_before'][0]:.2f}; "
+              f"background job {out['background_job']['status_at_end']} at the end "
+              f"({100 * out['background_job']['progress_at_end']:.0f}% done)")
+        for name in ("GET /dyes/{id}/spectra", "POST /simulations"):
+            r = out[name]
+            s, v, c = r["scheduled_ms"], r["service_ms"], r["cpu"]
+            print(f"{name}: {r['requests']} requests at {r['target_rate']:g}/s -> {r['achieved_rate']:.1f} req/s, "
+                  f"statuses {r['statuses']}, errors {r['errors']}")
+            print(f"  latency from due time  p50 {s['p50']:.2f} ms  p90 {s['p90']:.2f}  p99 {s['p99']:.2f}  "
+                  f"p99.9 {s['p99.9']:.2f}  max {s['max']:.2f}")
+            print(f"  latency from write     p50 {v['p50']:.2f} ms  p90 {v['p90']:.2f}  p99 {v['p99']:.2f}  "
+                  f"p99.9 {v['p99.9']:.2f}  max {v['max']:.2f}")
+            other = c.get("other_processes_cpus")
+            print(f"  CPUs busy: machine {c['machine_busy_cpus']:.2f}, bench client {c['bench_client_cpus']:.2f}"
+                  + (f", HTTP process {c['http_process_cpus']:.2f} ({c['http_cpu_ms_per_request']:.2f} ms CPU per "
+                     f"request), worker {c['worker_cpus']:.2f}, other processes {other:.2f}" if other is not None
+                     else ""))
+    return out
+
+
+if __name__ == "__main__":
+    main()
