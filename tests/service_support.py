@@ -79,3 +79,63 @@ def wait_job(client, job_id: str, timeout: float = 60.0, statuses=("succeeded", 
         return j if j["status"] in statuses else None
 
     return wait_for(done, timeout, what=f"job {job_id} to reach {statuses}")
+
+
+def exercise_store(engine) -> None:
+    """The job store's state machine on ``engine`` (SQLite or PostgreSQL): claims, reports, guarded finishes,
+    cancellation, the cache lookup, pagination and the recovery after a restart."""
+    from service.store import JobStateError, JobStore
+
+    store = JobStore(engine)
+    a = store.create("simulation", '{"a": 1}', cache_key="k" * 64, code_version="1", photons=10)
+    time.sleep(0.002)
+    b = store.create("simulation", '{"b": 2}', cache_key="b" * 64, code_version="1", photons=20)
+    assert store.count_waiting() == 2
+    assert store.find_same("simulation", "k" * 64, "1").id == a.id
+    assert store.find_same("simulation", "k" * 64, "2") is None  # another code version is not a cache hit
+    assert store.find_same("calibration", "k" * 64, "1") is None
+
+    first = store.claim("w1")
+    assert first.id == a.id and first.attempts == 1 and first.request == '{"a": 1}'  # oldest first
+    second = store.claim("w2")
+    assert second.id == b.id
+    assert store.claim("w3") is None
+    assert store.report(a.id, "w1", 0.5, "stage") is False
+    assert store.report(a.id, "w2", 0.5) is None  # not w2's job
+    got = store.get(a.id)
+    assert got.status == "running" and got.progress == 0.5 and got.stage == "stage"
+    assert got.started_at is not None and got.started_at.tzinfo is not None
+
+    assert store.cancel(a.id).cancel_requested is True
+    assert store.report(a.id, "w1", 0.6) is True  # the worker learns of the cancellation at its next report
+    assert store.finish(a.id, "w1", "cancelled", error="cancelled on request while running")
+    assert store.get(a.id).status == "cancelled"
+
+    assert store.finish(b.id, "w2", "succeeded", result='{"r": 1}')
+    assert store.result(b.id) == '{"r": 1}' and store.get(b.id).progress == 1.0
+    assert not store.finish(b.id, "w2", "failed", error="late")  # a finished job is never overwritten
+    try:
+        store.cancel(b.id)
+        raise AssertionError("a succeeded job cannot be cancelled")
+    except JobStateError:
+        pass
+    assert store.find_same("simulation", "b" * 64, "1").id == b.id
+
+    # a restart: jobs left running are re-queued until they reach max_attempts, then failed
+    c = store.create("simulation", "{}", cache_key=None, code_version="1")
+    d = store.create("simulation", "{}", cache_key=None, code_version="1")
+    store.claim("old")
+    store.claim("old")
+    assert store.recover(max_attempts=2) == {"requeued": 2, "failed": 0, "cancelled": 0}
+    assert store.get(c.id).status == "queued" and store.get(c.id).started_at is None
+    store.claim("new")
+    assert not store.finish(c.id, "old", "succeeded", result="{}")  # a late write of the old worker is ignored
+    assert store.recover(max_attempts=2)["failed"] == 1
+    failed = store.get(c.id)
+    assert failed.status == "failed" and "FLUOROSIM_MAX_ATTEMPTS" in failed.error and failed.attempts == 2
+    assert store.get(d.id).status == "queued"
+
+    rows, total = store.list(limit=2)
+    assert total == 4 and [r.id for r in rows] == [d.id, c.id]
+    rows, total = store.list(status=["queued", "failed"], limit=10, offset=1)
+    assert total == 2 and [r.id for r in rows] == [c.id]
