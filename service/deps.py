@@ -76,7 +76,10 @@ async def json_body(request: Request) -> Any:
     except json.JSONDecodeError as exc:
         msg = f"not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}"
         raise InputError(f"invalid request: {msg}", [{"field": "body", "message": msg}]) from None
-    except (ValueError, RecursionError) as exc:
+    except RecursionError:
+        raise InputError("invalid request: the JSON is nested too deeply",
+                         [{"field": "body", "message": "nested too deeply"}]) from None
+    except ValueError as exc:
         raise InputError(f"invalid request: {exc}", [{"field": "body", "message": str(exc)}]) from None
 
 

@@ -236,6 +236,9 @@ def test_import_validation_of_the_body(client):
     r = client.post("/dyes", json={**dye_body("json_dye"), "excitation": {"content": '{"wavelength_nm": [400, 500], '
                                                                           '"values": [1, 2]}', "format": "json"}})
     assert r.status_code == 201 and r.json()["spectra"][0]["source_file"] == "excitation.json"
+    deep = {"content": '{"data": ' + "[" * 50_000 + "]" * 50_000 + "}", "format": "json"}
+    r = client.post("/dyes", json={**dye_body("deep_dye"), "excitation": deep})
+    assert r.status_code == 422 and "nested too deeply" in r.json()["detail"]
 
 
 # ---------------------------------------------------------------------------------------------- submissions
@@ -279,6 +282,7 @@ def test_invalid_scenes_are_422_naming_the_field_and_the_limit(client, body, fie
     (b'{"photons": NaN}', "NaN is not a number JSON allows"),
     (b"", "empty"),
     (b'{"photons": "\xff"}', "not UTF-8"),
+    (b"[" * 100_000 + b"]" * 100_000, "nested too deeply"),
 ])
 def test_bodies_that_are_not_json_are_422(client, raw, text):
     r = client.post("/simulations", content=raw, headers={"content-type": "application/json"})

@@ -268,6 +268,9 @@ def import_dye(body: DyeCreate, repo: RepoDep, state: StateDep, response: Respon
         except ValidationError as exc:
             items = [{**i, "message": clean(i["message"])} for i in validation_items(exc)]
             raise InputError(summary(items, "record"), items) from None
+        except RecursionError:
+            raise InputError("invalid record: a spectrum file is nested too deeply to read",
+                             [{"field": "", "message": "a spectrum file is nested too deeply to read"}]) from None
         except (SpectraError, ValueError) as exc:
             msg = clean(str(exc))
             field = next((role for role, p in paths.items() if str(p) in str(exc)), "")
