@@ -13,7 +13,8 @@ raised so that submissions are not refused) and stops it at the end. Then:
    still running at the end;
 2. ``GET /dyes/{id}/spectra`` (default ``egfp``) at ``--rate`` requests/s, ``--requests`` requests;
 3. ``POST /simulations`` (a small scene, a new seed each time, so each is a new job) at ``--submit-rate``
-   requests/s, ``--submissions`` requests.
+   requests/s, ``--submissions`` requests;
+4. ``--cancels`` running jobs are cancelled, each timed from the request to the status ``cancelled``.
 
 Requests are sent open-loop: request i is due at ``t0 + i / rate`` whatever happened to the earlier ones, over a
 pool of keep-alive HTTP/1.1 connections (a minimal asyncio client, so the load generator itself costs little).
@@ -221,6 +222,30 @@ def wait_ready(base: str, timeout: float = 300) -> None:
     raise SystemExit(f"{base}/ready did not answer 200 within {timeout} s")
 
 
+def cancel_latencies(base: str, first_job: str, n: int) -> list[float]:
+    """Seconds from ``POST /jobs/{id}/cancel`` of a running job to its status ``cancelled`` (polled every 20 ms):
+    the background job, then ``n - 1`` more long jobs, each cancelled once it has reported progress."""
+    out, job_id = [], first_job
+    if n < 1:
+        http(f"{base}/jobs/{first_job}/cancel", "POST")
+    for i in range(n):
+        if i:
+            job_id = http(base + "/simulations", "POST", {**LONG_SCENE, "seed": 777_000 + i + int(time.time())})[1]["id"]
+            deadline = time.monotonic() + 120
+            while http(f"{base}/jobs/{job_id}")[1]["progress"] <= 0:
+                if time.monotonic() > deadline:
+                    raise SystemExit("a cancellation job did not start")
+                time.sleep(0.05)
+        t0 = time.perf_counter()
+        http(f"{base}/jobs/{job_id}/cancel", "POST")
+        while http(f"{base}/jobs/{job_id}")[1]["status"] != "cancelled":
+            if time.perf_counter() - t0 > 60:
+                raise SystemExit("a cancellation did not take effect within 60 s")
+            time.sleep(0.02)
+        out.append(time.perf_counter() - t0)
+    return out
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--url", help="A running service (default: start one).")
@@ -230,6 +255,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--submissions", type=int, default=500)
     ap.add_argument("--connections", type=int, default=8)
     ap.add_argument("--dye", default="egfp")
+    ap.add_argument("--cancels", type=int, default=3, help="Running jobs to cancel, timing each cancellation.")
     ap.add_argument("--json", action="store_true", help="Print the figures as JSON.")
     args = ap.parse_args(argv)
     if min(args.rate, args.submit_rate) <= 0 or min(args.requests, args.submissions, args.connections) < 1:
@@ -287,7 +313,7 @@ def main(argv: list[str] | None = None) -> dict:
         state = http(f"{base}/jobs/{job['id']}")[1]
         out["background_job"] = {"id": job["id"], "status_at_end": state["status"], "progress_at_end": state["progress"]}
         out["machine"]["loadavg_after"] = os.getloadavg()
-        http(f"{base}/jobs/{job['id']}/cancel", "POST")
+        out["cancel_latency_s"] = cancel_latencies(base, job["id"], args.cancels)
     finally:
         if proc is not None:
             proc.terminate()
@@ -302,6 +328,9 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"machine: {out['machine']['cpus']} CPUs, load average before {out['machine']['loadavg_before'][0]:.2f}; "
               f"background job {out['background_job']['status_at_end']} at the end "
               f"({100 * out['background_job']['progress_at_end']:.0f}% done)")
+        lat = out["cancel_latency_s"]
+        if lat:
+            print(f"cancellation of a running job: {', '.join(f'{x:.2f}' for x in lat)} s (max {max(lat):.2f} s)")
         for name in ("GET /dyes/{id}/spectra", "POST /simulations"):
             r = out[name]
             s, v, c = r["scheduled_ms"], r["service_ms"], r["cpu"]

@@ -70,7 +70,8 @@ class WorkerPool:
 
     def notify(self) -> None:
         """Wake idle workers: a job was queued."""
-        self.wake.set()
+        if self.wake is not None:
+            self.wake.set()
 
     @property
     def workers_ready(self) -> int:
@@ -79,7 +80,7 @@ class WorkerPool:
 
     # ------------------------------------------------------------------ supervision
     def _drain_ready(self) -> None:
-        while True:
+        while self.ready_queue is not None:
             try:
                 msg = self.ready_queue.get_nowait()
             except (queue.Empty, OSError, EOFError, ValueError):
@@ -180,5 +181,13 @@ class WorkerPool:
                     log.exception("could not re-queue the jobs of %s", name)
         try:
             self.ready_queue.close()
-        except (OSError, ValueError):
+            self.ready_queue.join_thread()
+        except (OSError, ValueError, AssertionError):
             pass
+        # drop the queue's and the event's semaphores now (not at interpreter exit, where the resource tracker
+        # reports them as leaked)
+        self.ready_queue = self.wake = None
+        self.procs.clear()
+        import gc
+
+        gc.collect()

@@ -3,6 +3,7 @@
 ``fluorosim simulate SCENE.json [--photons N] [--seed S] [--estimator E] [--threads T] [--output OUT.json]`` validates the scene,
 runs it and writes the result as JSON (stdout without ``--output``); a progress bar appears on stderr once a run
 has taken more than a second. A bad scene exits with status 2 and one line per problem, naming the field.
+``fluorosim dyes ...`` is :mod:`spectra_db.cli`; ``fluorosim serve`` (the HTTP service) is :mod:`service.cli`.
 """
 
 from __future__ import annotations
