@@ -230,7 +230,8 @@ def cancel_latencies(base: str, first_job: str, n: int) -> list[float]:
         http(f"{base}/jobs/{first_job}/cancel", "POST")
     for i in range(n):
         if i:
-            job_id = http(base + "/simulations", "POST", {**LONG_SCENE, "seed": 777_000 + i + int(time.time())})[1]["id"]
+            body = {**LONG_SCENE, "seed": 777_000 + i + int(time.time())}
+            job_id = http(base + "/simulations", "POST", body)[1]["id"]
             deadline = time.monotonic() + 120
             while http(f"{base}/jobs/{job_id}")[1]["progress"] <= 0:
                 if time.monotonic() > deadline:
@@ -311,7 +312,8 @@ def main(argv: list[str] | None = None) -> dict:
                                                       - res["cpu"]["http_process_cpus"] - res["cpu"]["worker_cpus"])
             out[name] = res
         state = http(f"{base}/jobs/{job['id']}")[1]
-        out["background_job"] = {"id": job["id"], "status_at_end": state["status"], "progress_at_end": state["progress"]}
+        out["background_job"] = {"id": job["id"], "status_at_end": state["status"],
+                                 "progress_at_end": state["progress"]}
         out["machine"]["loadavg_after"] = os.getloadavg()
         out["cancel_latency_s"] = cancel_latencies(base, job["id"], args.cancels)
     finally:

@@ -109,7 +109,7 @@ def _validate_scene(data: Any, repo, prefix: str = ""):
     except ValidationError as exc:
         items = validation_items(exc, prefix)
         raise InputError(summary(items, "scene"), items) from None
-    except (ValueError, TypeError, LookupError, ArithmeticError) as exc:  # a validator that met a shape it did not expect
+    except (ValueError, TypeError, LookupError, ArithmeticError) as exc:  # a validator met a shape it did not expect
         log.warning("scene validation raised %s: %s", type(exc).__name__, exc)
         raise InputError(f"invalid scene: {exc}", [{"field": prefix, "message": str(exc)}]) from None
 

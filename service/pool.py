@@ -131,7 +131,8 @@ class WorkerPool:
         for job_id, worker in overdue:
             i = self._index_of(worker)
             if i is not None:
-                log.warning("job %s did not stop within %.0f s of its cancellation; killing worker %d", job_id, grace, i)
+                log.warning("job %s did not stop within %.0f s of its cancellation; killing worker %d", job_id,
+                            grace, i)
                 await self._replace(i, "cancelled", f"cancelled on request (the worker did not stop within {grace:g} s"
                                     " and was replaced)", kill=True)
         limit = self.settings.max_job_seconds + grace

@@ -14,7 +14,7 @@ import signal
 import time
 
 import pytest
-from service_support import LONG_SCENE, SMALL_SCENE, make_settings, scene, started, wait_for, wait_job
+from service_support import LONG_SCENE, SMALL_SCENE, make_settings, scene, wait_for, wait_job
 
 from simulator import simulate
 from simulator.api import scene_sha256

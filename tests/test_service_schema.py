@@ -12,9 +12,9 @@ import os
 
 import pytest
 import schemathesis
-from schemathesis import GenerationMode
 from hypothesis import HealthCheck, given, settings
 from hypothesis.errors import Unsatisfiable
+from schemathesis import GenerationMode
 from schemathesis.checks import not_a_server_error
 from schemathesis.specs.openapi.checks import (
     content_type_conformance,
@@ -75,7 +75,8 @@ def no_server_error_but_the_documented_501(ctx, response, case):
 @pytest.mark.parametrize("name", OPERATIONS)
 def test_generated_requests_get_documented_answers_and_never_a_5xx(api_schema, name, mode):
     op = next(o for o in operations(api_schema) if f"{o.method.upper()} {o.path}" == name)
-    checks = [no_server_error_but_the_documented_501, status_code_conformance, content_type_conformance, response_schema_conformance]
+    checks = [no_server_error_but_the_documented_501, status_code_conformance, content_type_conformance,
+              response_schema_conformance]
     if mode is GenerationMode.NEGATIVE:
         checks.append(negative_data_rejection)
 
