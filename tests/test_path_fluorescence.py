@@ -12,6 +12,7 @@ error of 0.85-1.05 and a mean within 0.5 sigma of the forward value on every det
 import copy
 import math
 
+import numba
 import numpy as np
 import pytest
 
@@ -76,7 +77,7 @@ def test_highly_scattering_cuvette_agrees_with_the_forward_estimator():
 def test_path_estimate_is_reproducible_across_threads():
     sc = {**scattering_scene(), "estimator": "path_fluorescence", "chunk_photons": 512}
     a = simulate(sc, photons=3_000, seed=2, threads=1)
-    b = simulate(sc, photons=3_000, seed=2, threads=2)
+    b = simulate(sc, photons=3_000, seed=2, threads=min(2, numba.config.NUMBA_NUM_THREADS))  # as test_reproducibility
     for name in a.detectors:
         assert a.detectors[name].fluorescence_photons_per_nm == b.detectors[name].fluorescence_photons_per_nm
 
