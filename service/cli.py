@@ -18,7 +18,7 @@ def serve(
     """Serve spectra queries and simulation / calibration jobs over HTTP (docs/service.md).
 
     Settings come from the environment (FLUOROSIM_DATABASE_URL, FLUOROSIM_MAX_PHOTONS, ...; docs/service.md).
-    The HTTP server is one process (asyncio); ``--workers`` sets how many simulation processes run jobs.
+    The HTTP server is one process (asyncio); --workers sets how many simulation processes run jobs.
     """
     from pydantic import ValidationError
 
@@ -31,7 +31,9 @@ def serve(
     try:
         settings = Settings()
     except ValidationError as exc:
-        fail("invalid service settings (FLUOROSIM_* environment variables):", format_validation_error(exc))
+        lines = [f"FLUOROSIM_{line.split(':', 1)[0].upper()}:{line.split(':', 1)[1]}" if ":" in line else line
+                 for line in format_validation_error(exc)]
+        fail("invalid service settings (FLUOROSIM_* environment variables):", lines)
     import uvicorn
 
     from .app import create_app

@@ -496,3 +496,15 @@ def test_run_calibration_passes_progress_stops_on_cancel_and_returns_plain_json(
     assert calls[0][2] is None and calls[0][3] == 1 and calls[0][4] is False  # no output folder, no figures
     with pytest.raises(JobCancelled):
         run_calibration(CAL_BODY["spec"], CAL_BODY["data"], lambda *a: None, lambda: True)
+
+
+def test_serve_refuses_bad_settings_naming_the_variable(monkeypatch):
+    from typer.testing import CliRunner
+
+    from simulator.cli import app
+
+    monkeypatch.setenv("FLUOROSIM_MAX_QUEUE", "lots")
+    r = CliRunner().invoke(app, ["serve", "--port", "1"])
+    assert r.exit_code == 2
+    assert "FLUOROSIM_MAX_QUEUE: Input should be a valid integer" in r.output
+    assert "--workers" in CliRunner().invoke(app, ["serve", "--help"]).output
