@@ -185,7 +185,15 @@ def validate_calibration(spec: dict, data: str, settings: Settings, repo) -> Sub
     try:
         model = load_spec(raw)
     except ValidationError as exc:
-        items = validation_items(exc, "spec")
+        items = []
+        for item in validation_items(exc, "spec"):
+            if item["field"] != "spec":
+                items.append(item)
+                continue
+            # the spec's cross-field check reports "field: problem; field: problem" at the spec's root
+            for part in item["message"].split("; "):
+                field, msg = _field_of(part)
+                items.append({"field": f"spec.{field}" if field else "spec", "message": msg})
         raise InputError(summary(items, "calibration spec"), items) from None
     except (SpecError, ValueError, TypeError, LookupError, ArithmeticError) as exc:
         raise InputError(f"invalid calibration spec: {exc}", [{"field": "spec", "message": str(exc)}]) from None

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from pydantic import BaseModel, model_validator
 from service_support import MAX_PHOTONS, SMALL_SCENE, make_settings, scene, started
 
 from service.app import create_app
@@ -444,9 +445,17 @@ def fake_calibration_module(calls: list) -> types.ModuleType:
             raise LabDataError(f"{source}: line 1: needs a header wavelength_nm,value[,sigma]")
         return Lab()
 
+    class Root(BaseModel):
+        @model_validator(mode="after")
+        def _against_scene(self):  # how CalibrationSpec reports its cross-field problems
+            raise ValueError("observable.detector: 'nope' is not a detector of the scene; parameters.0.path: no field "
+                             "'medium.colour'")
+
     def load_spec(d):
         if "observable" not in d:
             raise SpecError("observable: required")
+        if d["observable"].get("detector") == "nope":
+            Root()
         return FakeSpec(d)
 
     def calibrate(spec, data, out=None, *, threads=None, progress=None, overwrite=False, plots=True):
@@ -474,6 +483,11 @@ def test_calibration_submission_through_the_seam(client, monkeypatch):
     assert bad.status_code == 422 and "needs a header" in fields(bad)["data"]
     bad = client.post("/calibrations", json={**CAL_BODY, "spec": {"scene": SMALL_SCENE}})
     assert bad.status_code == 422 and "observable" in fields(bad)["spec"]
+    nope = {**CAL_BODY["spec"], "observable": {"detector": "nope"}}
+    bad = client.post("/calibrations", json={**CAL_BODY, "spec": nope})
+    assert bad.status_code == 422
+    assert fields(bad) == {"spec.observable.detector": "'nope' is not a detector of the scene",
+                           "spec.parameters.0.path": "no field 'medium.colour'"}
     bad = client.post("/calibrations", json={**CAL_BODY, "spec": {**CAL_BODY["spec"],
                                                                    "scene": scene(SMALL_SCENE, photons=10**9)}})
     assert bad.status_code == 422 and "at most" in fields(bad)["spec.scene.photons"]
