@@ -104,13 +104,32 @@ class Reporter:
         if now - self.last < REPORT_EVERY_S and fraction < 1.0:
             return
         self.last = now
-        answer = self.store.report(self.job_id, self.worker, fraction, stage)
+        from sqlalchemy.exc import OperationalError
+
+        try:
+            answer = self.store.report(self.job_id, self.worker, fraction, stage)
+        except OperationalError:  # the database briefly locked: report at the next batch
+            return
         if answer is None:
             self.lost = True
             raise JobStopped("the job is no longer running on this worker")
         if answer:
             self.cancel = True
             raise JobCancelled("cancelled on request")
+
+
+def _finish(store, job_id: str, worker: str, status: str, attempts: int = 5, **kw) -> bool:
+    """``store.finish`` that rides out a database briefly locked or unreachable (a result is not given up for it)."""
+    from sqlalchemy.exc import OperationalError
+
+    for i in range(attempts):
+        try:
+            return store.finish(job_id, worker, status, **kw)
+        except OperationalError:
+            if i == attempts - 1:
+                raise
+            time.sleep(0.5 * 2**i)
+    return False
 
 
 def run_one(store, claimed, worker: str, parent_pid: int, settings) -> str:
@@ -123,19 +142,19 @@ def run_one(store, claimed, worker: str, parent_pid: int, settings) -> str:
         rep(0.0)  # a job cancelled between its claim and now stops here
         result = execute(claimed.kind, claimed.request, rep, threads=settings.threads_per_job)
     except JobCancelled:
-        store.finish(claimed.id, worker, "cancelled", error="cancelled on request while running")
+        _finish(store, claimed.id, worker, "cancelled", error="cancelled on request while running")
         return "cancelled"
     except JobStopped as exc:
         if not rep.lost:
-            store.finish(claimed.id, worker, "failed", error=str(exc))
+            _finish(store, claimed.id, worker, "failed", error=str(exc))
         return "failed"
     except ParentGone:
         raise
     except Exception as exc:  # the job's own failure: record it, keep the worker
         log.warning("job %s failed:\n%s", claimed.id, traceback.format_exc())
-        store.finish(claimed.id, worker, "failed", error=f"{type(exc).__name__}: {exc}")
+        _finish(store, claimed.id, worker, "failed", error=f"{type(exc).__name__}: {exc}")
         return "failed"
-    ok = store.finish(claimed.id, worker, "succeeded", result=result)
+    ok = _finish(store, claimed.id, worker, "succeeded", result=result)
     return "succeeded" if ok else "dropped"
 
 
