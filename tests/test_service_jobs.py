@@ -28,7 +28,7 @@ def client(tmp_path_factory):
 
     from service.app import create_app
 
-    with TestClient(create_app(make_settings(tmp, workers=1, warmup=True, cancel_grace_s=8.0))) as c:
+    with TestClient(create_app(make_settings(tmp, workers=1, warmup=True, cancel_grace_s=8.0, worker_nice=3))) as c:
         first = c.get("/ready")
         c.first_ready = (first.status_code, first.json(), first.headers.get("Retry-After"))
         wait_for(lambda: c.get("/ready").status_code == 200, 180, what="/ready")
@@ -40,6 +40,8 @@ def test_ready_is_503_until_the_worker_has_warmed_up(client):
     assert status == 503 and body["status"] == "starting" and body["kernels"] is False and retry == "5"
     ready = client.get("/ready").json()
     assert ready["kernels"] and ready["workers_ready"] == 1 and len(ready["warmup_s"]) == 1
+    worker = client.app.state.service.pool.procs[0].pid
+    assert os.getpriority(os.PRIO_PROCESS, worker) == min(19, os.getpriority(os.PRIO_PROCESS, 0) + 3)  # niced
 
 
 def test_a_simulation_runs_with_progress_events_and_its_result_is_the_in_process_result(client):

@@ -46,7 +46,8 @@ class Server:
 
     def __init__(self, db_url: str, port: int, log):
         env = {**os.environ, "FLUOROSIM_DATABASE_URL": db_url, "FLUOROSIM_MAX_PHOTONS": "5000000",
-               "FLUOROSIM_POLL_INTERVAL_S": "0.05", "NUMBA_NUM_THREADS": "1"}
+               "FLUOROSIM_POLL_INTERVAL_S": "0.05", "NUMBA_NUM_THREADS": "1",
+               "FLUOROSIM_WORKER_NICE": "0"}
         self.proc = subprocess.Popen([sys.executable, "-c", "from simulator.cli import app; app()", "serve",
                                       "--port", str(port), "--workers", "1", "--log-level", "warning"],
                                      env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
