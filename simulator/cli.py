@@ -9,6 +9,7 @@ rendering to ``OUT.camera-NAME.png``.
 
 ``fluorosim reproduce abdellah2017 [--out DIR] [--quality quick|standard|reference]`` reproduces the experiment of
 Abdellah et al. 2017 (:mod:`simulator.reproduce.abdellah2017`).
+``fluorosim dyes ...`` is :mod:`spectra_db.cli`; ``fluorosim serve`` (the HTTP service) is :mod:`service.cli`.
 """
 
 from __future__ import annotations
@@ -80,6 +81,9 @@ def _register_subcommands() -> None:
     from spectra_db.cli import app as dyes_app
 
     app.add_typer(dyes_app, name="dyes")
+    from service.cli import serve
+
+    app.command("serve")(serve)
 
 
 _register_subcommands()
