@@ -8,9 +8,12 @@ Spectral agreement
     Per detector and per dye, the normalised detected fluorescence SPD against the dye's measured emission
     spectrum (its distribution over the grid's bins): spectral angle (degrees), normalised RMSE, peak and centroid
     shift (nm), each with a Monte Carlo uncertainty from a parametric (Poisson) bootstrap of the detected counts,
-    and the centroid shift expected from reabsorption (inner filter): the emission times ``exp(-mu_a(lambda) L)``,
-    with ``L`` the distance from the mean excitation depth on the beam axis to the detector's face (Beer-Lambert
-    at the excitation wavelength, scattering ignored: a first-order estimate, so its tolerance is half of it).
+    and the centroid shift expected from reabsorption (inner filter): the emission times ``exp(-k(lambda) L)``,
+    with ``L`` the distance from the mean excitation depth on the beam axis (Beer-Lambert at the excitation
+    wavelength; in a diffusive medium one transport mean free path plus the mean depth of exp(-k z)) to the
+    detector's face, and ``k`` = mu_a (Beer-Lambert) or, where the medium is diffusive over that distance
+    (mu_s' L > 1), the diffusion approximation's mu_eff = sqrt(3 mu_a (mu_a + mu_s')) (see :func:`_attenuation`):
+    a first-order estimate, so its tolerance is half of it.
 
 Each check states its threshold and whether it passed. The checks read only the scene and the result, so stored
 results can be checked again (the calibration and the service reuse them).
@@ -200,6 +203,18 @@ def _ledger_checks(result) -> list[Check]:
     return out
 
 
+def _attenuation(mu_a: np.ndarray, mu_s_reduced: np.ndarray, length: float) -> np.ndarray:
+    """Attenuation coefficient (cm^-1) of the inner-filter estimate over the distance ``length``, per bin.
+
+    Beer-Lambert's mu_a where light crosses ``length`` in under one transport mean free path, else the diffusion
+    approximation's mu_eff = sqrt(3 mu_a (mu_a + mu_s')) (a point source's fluence falls as exp(-mu_eff r) / r in
+    a diffusive medium; Ishimaru 1978, Farrell, Patterson & Wilson 1992). A first-order estimate: it ignores light
+    guided in the walls and the finite size of the sample (docs/validation.md has where it misses).
+    """
+    diffusive = mu_s_reduced * length > 1.0
+    return np.where(diffusive, np.sqrt(3.0 * mu_a * (mu_a + mu_s_reduced)), mu_a)
+
+
 def _face_distance(ki, face_code: int, wavelength_index: int) -> float:
     """Distance (cm) from the mean excitation point on the beam axis to the plane of a detector's face."""
     axis = face_code >> 1
@@ -208,7 +223,16 @@ def _face_distance(ki, face_code: int, wavelength_index: int) -> float:
     span = ki.inner_hi[entry_axis] - ki.inner_lo[entry_axis]
     d = ki.src_dir
     path = span / max(abs(d[entry_axis]), 1e-6)
-    depth = _excitation_depth_cm(float(ki.mu_t[wavelength_index]), float(path))
+    mu_t = float(ki.mu_t[wavelength_index])
+    p_s = float(ki.interact_cdf[wavelength_index, 0])
+    mu_a = mu_t * (1.0 - p_s)
+    mu_s_reduced = mu_t * p_s * (1.0 - float(ki.g[wavelength_index]))
+    if mu_s_reduced * path > 1.0 and mu_a > 0:
+        # diffusive excitation: absorbed around one transport mean free path in, then falling as exp(-mu_eff z)
+        mu_eff = math.sqrt(3.0 * mu_a * (mu_a + mu_s_reduced))
+        depth = min(1.0 / mu_s_reduced + _excitation_depth_cm(mu_eff, float(path)), float(path))
+    else:
+        depth = _excitation_depth_cm(mu_t, float(path))
     start = ki.src_pos.copy()
     start[entry_axis] = ki.inner_lo[entry_axis] if d[entry_axis] > 0 else ki.inner_hi[entry_axis]
     point = start + depth * d
@@ -229,6 +253,7 @@ def spectral_checks(scene, result, ki, rng_seed: int) -> tuple[list[SpectralAgre
     n = result.provenance.photons
     # total absorption on the grid's bins: mu_t times the probability that an interaction is not a scattering
     mu_a = (ki.mu_t * (1.0 - ki.interact_cdf[:, 0]))[: wl.size]
+    mu_s_reduced = (ki.mu_t * ki.interact_cdf[:, 0] * (1.0 - ki.g))[: wl.size]
     rng = np.random.default_rng(rng_seed)
     excitation_index = ki.source_line if ki.source_line >= 0 else int(np.searchsorted(ki.source_cdf, 0.5))
     forward = result.provenance.estimator == "forward"
@@ -273,7 +298,7 @@ def spectral_checks(scene, result, ki, rng_seed: int) -> tuple[list[SpectralAgre
             shape = e / e.sum()
             floor = np.array([_angle(noisy_shape(shape), shape) for _ in range(BOOTSTRAP_REPLICATES)])
             length = _face_distance(ki, scene.face_index(det.face), excitation_index)
-            filtered = e * np.exp(-mu_a * length)
+            filtered = e * np.exp(-_attenuation(mu_a, mu_s_reduced, length) * length)
             if filtered.sum() > 0:
                 expected_shift = float((wl * filtered).sum() / filtered.sum() - (wl * e).sum() / e.sum())
                 expected_angle = _angle(filtered, e)

@@ -215,7 +215,7 @@ def reproduce(
         if a is not None:
             err.print(f"  {dye} {mod.MAIN_CONCENTRATION_M:g} M, side: spectral angle {a['spectral_angle_deg']:.1f} deg, "
                       f"centroid shift {a['centroid_shift_nm']:+.1f} +- {a['centroid_shift_nm_stderr']:.1f} nm "
-                      f"(ballistic inner-filter estimate {a['expected_centroid_shift_nm']:+.1f} nm)", highlight=False)
+                      f"(inner-filter estimate {a['expected_centroid_shift_nm']:+.1f} nm)", highlight=False)
         else:
             err.print(f"  {dye} {mod.MAIN_CONCENTRATION_M:g} M, side: too few fluorescence photons to assess",
                       highlight=False)

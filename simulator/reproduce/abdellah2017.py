@@ -461,7 +461,7 @@ DETECTOR_TITLES = {
 
 def _agreement_table(summary: dict, dye: str, detector: str) -> list[str]:
     lines = [("| c (M) | A(ex), 1 cm | counts | spectral angle (°) | noise floor (°) | peak shift (nm) | "
-             "centroid shift (nm) | expected, ballistic inner filter (nm) | L_eff (cm) | check |"),
+             "centroid shift (nm) | expected, inner filter (nm) | L_eff (cm) | check |"),
              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for c in (c for c in summary["cases"] if c["dye"] == dye):
         d = c["detectors"][detector]
@@ -517,12 +517,15 @@ def _report(summary: dict) -> str:
         ("Per detector: the spectral angle between the normalised detected fluorescence and the dye's emission "
         "spectrum (degrees; the noise floor is the angle that Monte Carlo noise alone gives at these counts), the "
         "peak and centroid shifts (nm, detected minus measured) with bootstrap standard errors, the centroid shift "
-        "`simulator/checks.py` expects from reabsorption along the straight path from the beam to the detector's "
-        "face (scattering ignored), and L_eff, the mean reabsorption path length fitted to the detected/measured "
-        "ratio, ln ratio = a - mu_a(lambda) L_eff (first order in the absorption). In this highly scattering "
-        "solution the light detected has travelled several cm, not the 0.5 cm straight path, so reabsorption red-"
-        "shifts the spectrum well below the concentrations where the ballistic estimate predicts it; the shift "
-        "falls to zero only towards the dilute end of the series."), ""]
+        "`simulator/checks.py` expects from reabsorption between the mean excitation point and the detector's face "
+        "(Beer-Lambert, or the diffusion approximation's mu_eff = sqrt(3 mu_a (mu_a + mu_s')) where the medium is "
+        "diffusive over that distance; a first-order estimate with a tolerance of half of it), and L_eff, the mean "
+        "reabsorption path length fitted to the detected/measured ratio, ln ratio = a - mu_a(lambda) L_eff (first "
+        "order in the absorption). In this highly scattering solution the light detected has travelled several cm, "
+        "not the 0.5 cm straight path, so reabsorption red-shifts the spectrum at concentrations where a straight "
+        "path would not; the shift falls to zero only towards the dilute end of the series. Where the estimate "
+        "misses (light guided in the glass walls to the side face at 0.06-0.006 M, light reflected diffusely back "
+        "to the entry face), the check says failed: the estimate, not the simulation, is what is off there."), ""]
     for dye, v in DYES.items():
         lines += [f"### {v['label']} (excited at {v['excitation_nm']:g} nm)", ""]
         for det in ("side", "side_face", "front"):
