@@ -75,6 +75,10 @@ def _register_subcommands() -> None:
 
     app.add_typer(dyes_app, name="dyes")
 
+    from .calibration.cli import calibrate
+
+    app.command("calibrate")(calibrate)
+
 
 _register_subcommands()
 

@@ -1,0 +1,30 @@
+"""Bayesian calibration of a scene against a measured spectrum (emcee on an emulated forward model).
+
+Public API
+----------
+calibrate(spec, data, out=None, *, threads=None, progress=None, overwrite=False) -> CalibrationResult
+load_spec(source) -> CalibrationSpec
+read_lab_data(path) -> LabData
+build_forward_model(spec, data, window, ...) -> ForwardModelBundle
+
+See ``docs/calibration.md`` for the method and its measured accuracy. Names are imported lazily, so that the
+command line's start-up does not pay for scipy and emcee unless it calibrates.
+"""
+
+from importlib import import_module
+
+_EXPORTS = {
+    "LabData": "labdata", "LabDataError": "labdata", "parse_lab_data": "labdata", "read_lab_data": "labdata",
+    "write_lab_data": "labdata",
+    "CalibrationError": "run", "CalibrationResult": "run", "ForwardModelBundle": "run",
+    "build_forward_model": "run", "calibrate": "run",
+    "CalibrationSpec": "spec", "SpecError": "spec", "load_spec": "spec",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(import_module(f".{_EXPORTS[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
