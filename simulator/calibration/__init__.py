@@ -21,7 +21,9 @@ _EXPORTS = {
     "CalibrationSpec": "spec", "SpecError": "spec", "load_spec": "spec",
 }
 
-__all__ = sorted(_EXPORTS)
+__all__ = ["CalibrationError", "CalibrationResult", "CalibrationSpec", "ForwardModelBundle", "LabData",
+           "LabDataError", "SpecError", "build_forward_model", "calibrate", "load_spec", "parse_lab_data",
+           "read_lab_data", "write_lab_data"]
 
 
 def __getattr__(name: str):

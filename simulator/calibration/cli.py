@@ -27,7 +27,13 @@ class _StageProgress:
         if not self.enabled:
             return
         if self.bar is None:
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeElapsedColumn,
+            )
 
             self.bar = Progress(TextColumn("{task.description:<22}"), BarColumn(), MofNCompleteColumn(),
                                 TimeElapsedColumn(), console=err)
@@ -88,6 +94,7 @@ def calibrate(
     fm = result.summary["forward_model"]
     state = "converged" if d["converged"] else "NOT converged (step cap reached)"
     err.print(f"wrote {out}/summary.json: {state} after {d['steps']:,} steps; {fm['simulations_this_run']} full "
-              f"simulations this run; emulator error {100 * fm['relative_error']:.2g}% beyond Monte Carlo noise; "
+              f"simulations this run; emulator error beyond Monte Carlo noise {100 * fm['relative_error']['shape_per_bin']:.2g}%"
+              f" per bin, {100 * fm['relative_error']['level']:.2g}% in level; "
               f"reduced chi-square {result.summary['best_fit']['reduced_chi_square']:.3g}; "
               f"{time.perf_counter() - t0:.1f} s", highlight=False)

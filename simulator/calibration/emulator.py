@@ -18,9 +18,10 @@ Why and how well: ``docs/calibration.md``. In short:
    the design's variances: ``Var = sum_j w_j^2 Var_j`` (propagated through the PCA projection). With common
    random numbers the design noise is shared, so a prediction keeps the full variance of one simulation.
 5. **Measured error.** ``m`` hold-out simulations at fresh points (Latin hypercube) with fresh seeds: the
-   residuals ``r`` between emulator and simulation, against their two variances, give the emulator's relative
-   error ``eps`` beyond Monte Carlo noise (the smallest ``eps >= 0`` for which the hold-out chi-square per bin
-   is 1). The likelihood adds ``(eps * Y)^2`` to the prediction's variance.
+   residuals between emulator and simulation, against their two variances, give the emulator's relative errors
+   beyond Monte Carlo noise, of the band total (``eps_level``) and of the shape per bin (``eps_shape``): the
+   smallest values for which the hold-out chi-squares are 1. The likelihood adds ``(eps_shape Y)^2`` to each
+   bin's variance and ``(Var log T + eps_level^2) Y Y^T`` as a common (rank-one) covariance.
 """
 
 from __future__ import annotations
@@ -264,8 +265,10 @@ class Emulator:
     total_model: tuple[str, int, float]
     components: int
     cv: dict
-    eps: float = 0.0
-    """Relative error beyond Monte Carlo noise, measured on the hold-out runs."""
+    eps_shape: float = 0.0
+    """Relative error of the shape per bin beyond Monte Carlo noise, measured on the hold-out runs."""
+    eps_level: float = 0.0
+    """Relative error of the band total (common to all bins) beyond Monte Carlo noise, measured likewise."""
     holdout: dict = field(default_factory=dict)
     _w_shape: Smoother | None = None
     _w_total: Smoother | None = None
@@ -368,80 +371,103 @@ class Emulator:
                 "components": self.components, "cv": self.cv}
 
     # -------------------------------------------------------------- prediction
-    def predict(self, z: np.ndarray, *, with_error: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """Spectrum and its variance at points ``z`` (shape (W, d), sampled coordinates).
+    def parts(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Band total ``T``, shape ``S`` and their Monte Carlo variances (``Var S`` per bin, ``Var log T``) at ``z``."""
+        z = np.atleast_2d(np.asarray(z, dtype=float))
+        u = (z - self.lo) / (self.hi - self.lo)
+        ws = self._w_shape.weights(u)
+        wt = self._w_total.weights(u)
+        shape = self._mean + ws @ self._sa
+        t = np.exp(wt @ self._logt)
+        if self.seeds_mode == "common":
+            # shared design noise does not average out: one simulation's variance
+            p = np.maximum(shape * t[:, None], 0.0) * self.step_nm
+            var_y = np.maximum(p * (1 - p), 1.0 / self.photons) / max(self.photons - 1, 1) / self.step_nm**2
+            var_shape = var_y / t[:, None] ** 2
+            var_logt = np.maximum(1.0 - t, 0.0) / (self.photons * t)
+        else:
+            var_shape = np.maximum(self._v1 + ws @ self._v2 + (ws * ws) @ self._v3, 0.0)
+            var_logt = (wt * wt) @ self._var_logt
+        return t, shape, var_shape, var_logt
+
+    def predict(self, z: np.ndarray, *, with_error: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Spectrum at points ``z`` (shape (W, d), sampled coordinates) and its error model.
+
+        The prediction ``Y = T S`` has two error terms: one per bin (the shape's), ``T^2 Var S + (eps_shape Y)^2``,
+        and one common to all bins (the level's, fully correlated): a relative variance
+        ``Var log T + eps_level^2``. The measured errors ``eps_*`` are included when ``with_error``.
 
         Returns
         -------
         mean : ndarray, shape (W, B)
             Predicted photons/nm per launched photon at ``wavelength_nm``.
         variance : ndarray, shape (W, B)
-            Monte Carlo variance of the prediction plus (``with_error``) the measured emulator error
-            ``(eps * mean)^2``.
+            Per-bin variance.
+        level : ndarray, shape (W,)
+            Relative variance of the common level (covariance ``level * Y Y^T``).
         """
-        z = np.atleast_2d(np.asarray(z, dtype=float))
-        u = (z - self.lo) / (self.hi - self.lo)
-        ws = self._w_shape.weights(u)
-        wt = self._w_total.weights(u)
-        shape = self._mean + ws @ self._sa
-        logt = wt @ self._logt
-        t = np.exp(logt)
+        t, shape, var_shape, var_logt = self.parts(z)
         mean = t[:, None] * shape
-        if self.seeds_mode == "common":
-            p = np.maximum(mean, 0.0) * self.step_nm
-            var = np.maximum(p * (1 - p), 1.0 / self.photons) / max(self.photons - 1, 1) / self.step_nm**2
-        else:
-            var_shape = np.maximum(self._v1 + ws @ self._v2 + (ws * ws) @ self._v3, 0.0)
-            var_logt = (wt * wt) @ self._var_logt
-            var = t[:, None] ** 2 * var_shape + mean**2 * var_logt[:, None]
-        if with_error and self.eps > 0:
-            var = var + (self.eps * mean) ** 2
-        return mean, var
+        var = t[:, None] ** 2 * var_shape
+        level = var_logt.copy()
+        if with_error:
+            var = var + (self.eps_shape * mean) ** 2
+            level = level + self.eps_level**2
+        return mean, var, level
 
     # -------------------------------------------------------------- measured error
     def validate(self, runs: Runs) -> dict:
-        """Measure the emulator's error on hold-out simulations ``runs`` and set :attr:`eps`.
+        """Measure the emulator's error on hold-out simulations ``runs``; sets :attr:`eps_shape`, :attr:`eps_level`.
 
-        Returns a dict of figures (also kept in :attr:`holdout`): ``eps`` (relative error beyond Monte Carlo
-        noise), ``chi2_per_bin`` of the residuals against the Monte Carlo variances alone and with ``eps``,
-        the signal-weighted relative RMS residual and the hold-out runs' own relative noise on the same scale,
-        and the band totals' relative errors.
+        Level: ``eps_level`` is the smallest relative error of the band total, beyond both Monte Carlo variances,
+        for which the hold-out chi-square of ``log T`` is 1 per point. Shape: ``eps_shape`` likewise for the
+        shapes ``Y / T``, per bin. Returns a dict of figures (also kept in :attr:`holdout`).
         """
-        mean, var_pred = self.predict(runs.z, with_error=False)
+        t, shape, var_shape, var_logt = self.parts(runs.z)
+        th = runs.band_total
+        dl = np.log(t) - np.log(th)
+        var_l = var_logt + runs.band_total_variance / th**2
+        e_level2 = _excess(dl**2, var_l, np.ones_like(dl))
+        sh = runs.value / th[:, None]
+        rs = shape - sh
+        var_s = var_shape + runs.variance / th[:, None] ** 2
+        e_shape2 = _excess(rs**2, var_s, shape**2)
+        self.eps_level, self.eps_shape = float(np.sqrt(e_level2)), float(np.sqrt(e_shape2))
+        mean = t[:, None] * shape
         r = mean - runs.value
-        base = var_pred + runs.variance
-        m2 = mean**2
-
-        def chi2(e2: float) -> float:
-            return float(np.mean(r**2 / (base + e2 * m2)))
-
-        c0 = chi2(0.0)
-        if c0 <= 1.0:
-            e2 = 0.0
-        else:
-            hi = 1.0
-            while chi2(hi) > 1.0 and hi < 1e12:
-                hi *= 10.0
-            e2 = brentq(lambda x: chi2(x) - 1.0, 0.0, hi, xtol=1e-14, rtol=1e-10) if chi2(hi) <= 1.0 else hi
-        self.eps = float(np.sqrt(e2))
-        t_pred = mean.sum(axis=1) * self.step_nm
-        t_rel = (t_pred - runs.band_total) / runs.band_total
-        t_rel_sd = np.sqrt(runs.band_total_variance) / runs.band_total
-        per_point = np.mean(r**2 / (base + e2 * m2), axis=1)
+        var_pred = t[:, None] ** 2 * var_shape + mean**2 * var_logt[:, None]
         self.holdout = {
             "points": int(runs.z.shape[0]),
-            "eps": self.eps,
-            "chi2_per_bin_mc_only": c0,
-            "chi2_per_bin": chi2(e2),
-            "chi2_per_bin_by_point": per_point.tolist(),
+            "eps_shape": self.eps_shape,
+            "eps_level": self.eps_level,
+            "shape_chi2_per_bin_mc_only": float(np.mean(rs**2 / var_s)),
+            "level_chi2_mc_only": float(np.mean(dl**2 / var_l)),
+            "chi2_per_bin_mc_only": float(np.mean(r**2 / (var_pred + runs.variance))),
+            "chi2_per_bin_by_point": np.mean(rs**2 / (var_s + e_shape2 * shape**2), axis=1).tolist(),
             "rms_relative_residual": float(np.sqrt(np.sum(r**2) / np.sum(runs.value**2))),
             "rms_relative_noise_of_holdout": float(np.sqrt(np.sum(runs.variance) / np.sum(runs.value**2))),
             "rms_relative_noise_of_emulator": float(np.sqrt(np.sum(var_pred) / np.sum(runs.value**2))),
-            "band_total_relative_error_rms": float(np.sqrt(np.mean(t_rel**2))),
-            "band_total_relative_error_max": float(np.max(np.abs(t_rel))),
-            "band_total_relative_noise_rms": float(np.sqrt(np.mean(t_rel_sd**2))),
+            "band_total_relative_error_rms": float(np.sqrt(np.mean(dl**2))),
+            "band_total_relative_error_max": float(np.max(np.abs(dl))),
+            "band_total_relative_noise_rms": float(np.sqrt(np.mean(var_l))),
         }
         return self.holdout
+
+
+def _excess(r2: np.ndarray, var: np.ndarray, scale2: np.ndarray) -> float:
+    """Smallest ``e2 >= 0`` with ``mean(r2 / (var + e2 scale2)) <= 1`` (0 when the variances already explain r2)."""
+
+    def chi2(e2: float) -> float:
+        return float(np.mean(r2 / (var + e2 * scale2)))
+
+    if chi2(0.0) <= 1.0:
+        return 0.0
+    hi = 1e-12
+    while chi2(hi) > 1.0:
+        hi *= 10.0
+        if hi > 1e12:
+            return hi
+    return float(brentq(lambda x: chi2(x) - 1.0, 0.0, hi, xtol=1e-300, rtol=1e-10))
 
 
 # ---------------------------------------------------------------------------------------------- storage

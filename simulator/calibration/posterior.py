@@ -8,11 +8,13 @@ Likelihood, for data points ``d_i`` at ``lambda_i`` with standard deviation ``si
 noise level)::
 
     mu_i  = scale * m(lambda_i - shift; theta) + background
-    v_i   = sigma_i^2 + scale^2 * Var_m(lambda_i - shift; theta)
-    log L = -1/2 sum_i [(d_i - mu_i)^2 / v_i + log(2 pi v_i)]
+    C     = diag(sigma_i^2 + scale^2 Var_m(lambda_i - shift; theta)) + c(theta) (scale m)(scale m)^T
+    log L = -1/2 [(d - mu)^T C^-1 (d - mu) + log det(2 pi C)]
 
-where ``m`` is the emulated detector spectrum (linearly interpolated between bin centres) and ``Var_m`` its
-variance: the Monte Carlo variance of the prediction plus the emulator's measured error (``eps m``)^2.
+where ``m`` is the emulated detector spectrum (linearly interpolated between bin centres), ``Var_m`` its per-bin
+variance (the Monte Carlo variance of the emulated shape plus the measured shape error ``(eps_shape m)^2``) and
+``c`` the relative variance of its level, common to all points (Monte Carlo variance of log T plus the measured
+``eps_level^2``). The rank-one term is inverted in closed form (Sherman-Morrison), so a likelihood costs O(points).
 """
 
 from __future__ import annotations
@@ -89,6 +91,25 @@ def make_layout(spec, *, noise: bool, scale_prior: LogUniformPrior | None, backg
                   scale_value=ins.scale_value)
 
 
+def rank1_gaussian(r: np.ndarray, d: np.ndarray, u: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Chi-square and log-determinant of rows ``r`` under covariance ``diag(d) + a u u^T`` (per row).
+
+    Parameters
+    ----------
+    r, d, u : ndarray, shape (W, P)
+        Residuals, diagonal variances (> 0) and the common-mode vector.
+    a : ndarray, shape (W,)
+        Weight of the rank-one term (>= 0).
+    """
+    dr, du = r / d, u / d
+    udr = np.sum(u * dr, axis=1)
+    udu = np.sum(u * du, axis=1)
+    denom = 1.0 + a * udu
+    chi2 = np.sum(r * dr, axis=1) - a * udr**2 / denom
+    logdet = np.sum(np.log(d), axis=1) + np.log(denom)
+    return chi2, logdet
+
+
 def interpolate(values: np.ndarray, variances: np.ndarray | None, start_nm: float, step_nm: float,
                 wavelength_nm: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
     """Linear interpolation of per-row spectra on bins ``start + k step`` at per-row wavelengths.
@@ -148,28 +169,31 @@ class Posterior:
         noise = 10.0 ** z[:, lay.noise] if lay.noise is not None else None
         return scale, bg, shift, noise
 
-    def spectrum(self, z: np.ndarray, *, with_error: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """Emulated model spectrum (simulator units) and its variance at the data's wavelengths, per row."""
+    def spectrum(self, z: np.ndarray, *, with_error: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Emulated model spectrum (simulator units), its per-point variance and its relative level variance at
+        the data's wavelengths, per row (see :meth:`Emulator.predict`)."""
         em = self.emulator
-        m, v = em.predict(z[:, : self.layout.n_physics], with_error=with_error)
+        m, v, level = em.predict(z[:, : self.layout.n_physics], with_error=with_error)
         _, _, shift, _ = self.instrument(z)
         lam = self.wavelength_nm[None, :] - shift[:, None]
-        return interpolate(m, v, float(em.wavelength_nm[0]), em.step_nm, lam)
+        mi, vi = interpolate(m, v, float(em.wavelength_nm[0]), em.step_nm, lam)
+        return mi, vi, level
 
-    def predict(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Predicted data mean ``mu`` and the model's share of the variance (data units), per row."""
-        m, v = self.spectrum(z)
+    def predict(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Predicted data mean ``mu``, the model's per-point variance, its common-mode vector ``scale m`` and
+        the relative level variance (data units), per row."""
+        m, v, level = self.spectrum(z)
         scale, bg, _, _ = self.instrument(z)
-        return scale[:, None] * m + bg[:, None], scale[:, None] ** 2 * v
+        u = scale[:, None] * m
+        return u + bg[:, None], scale[:, None] ** 2 * v, u, level
 
     def log_likelihood(self, z: np.ndarray) -> np.ndarray:
         """Gaussian log likelihood of the data, per row of ``z`` (all inside the prior's support)."""
-        mu, vm = self.predict(z)
+        mu, vm, u, level = self.predict(z)
         _, _, _, noise = self.instrument(z)
         s2 = self.sigma[None, :] ** 2 if noise is None else (noise**2)[:, None]
-        v = s2 + vm
-        r = self.value[None, :] - mu
-        return -0.5 * np.sum(r * r / v + np.log(2 * np.pi * v), axis=1)
+        chi2, logdet = rank1_gaussian(self.value[None, :] - mu, s2 + vm, u, level)
+        return -0.5 * (chi2 + logdet + self.value.size * np.log(2 * np.pi))
 
     def __call__(self, z: np.ndarray) -> np.ndarray:
         """Log posterior (up to a constant) per row; -inf outside the prior's support."""
@@ -188,7 +212,7 @@ class Posterior:
         their least-squares values given those draws (with 1% jitter), clipped into their priors' boxes."""
         lay = self.layout
         z = np.column_stack([p.sample(rng, walkers) for p in lay.priors])
-        m, _ = self.spectrum(z, with_error=False)
+        m, _, _ = self.spectrum(z, with_error=False)
         w = (1.0 / self.sigma**2) if self.sigma is not None else np.ones_like(self.value)
         for k in range(walkers):
             cols = [m[k]]

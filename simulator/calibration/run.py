@@ -14,11 +14,27 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
-from .emulator import Emulator, EmulatorError, Progress, design_points, holdout_points, load_runs, run_points, save_runs
+from .emulator import (
+    Emulator,
+    EmulatorError,
+    Progress,
+    design_points,
+    holdout_points,
+    load_runs,
+    run_points,
+    save_runs,
+)
 from .labdata import LabData, LabDataError, Selection, read_lab_data, select
-from .posterior import Layout, Posterior, default_priors, interpolate, make_layout
+from .posterior import (
+    Layout,
+    Posterior,
+    default_priors,
+    interpolate,
+    make_layout,
+    rank1_gaussian,
+)
 from .report import corner_plot, fit_plot, reduced_chi_square, summarize
-from .sampler import ChainMismatch, Chain, open_backend
+from .sampler import Chain, ChainMismatch, open_backend
 from .sampler import run as run_sampler
 from .spec import CalibrationSpec, UniformPrior, load_spec
 
@@ -171,8 +187,8 @@ def build_forward_model(spec: CalibrationSpec, data: LabData, window: slice, *, 
         except (OSError, KeyError, ValueError):
             design = holdout = None
     run_count = 0
-    common_args = dict(detector=det, signal=spec.observable.signal, bins=window, photons=photons, threads=threads,
-                       progress=progress)
+    common_args = {"detector": det, "signal": spec.observable.signal, "bins": window, "photons": photons,
+                   "threads": threads, "progress": progress}
     if design is None:
         z = design_points(lo, hi, n, base)
         design = run_points(z, design_seeds, scene_at, stage="design simulations", **common_args)
@@ -325,7 +341,8 @@ def calibrate(spec: CalibrationSpec | dict | str | Path, data: LabData | str | P
                              "smoothing": em.shape_model[2], "components": em.components},
           "total_smoother": {"kernel": em.total_model[0], "degree": em.total_model[1],
                              "smoothing": em.total_model[2]},
-          "cross_validation": em.cv, "holdout": em.holdout, "relative_error": em.eps}
+          "cross_validation": em.cv, "holdout": em.holdout,
+          "relative_error": {"shape_per_bin": em.eps_shape, "level": em.eps_level}}
     summary = {
         "parameters": parameters,
         "diagnostics": diagnostics,
@@ -385,18 +402,19 @@ def _best_fit(spec, layout: Layout, posterior: Posterior, chain: Chain, sel: Sel
     sigma2 = sel.sigma**2 if noise is None else np.full(sel.value.size, noise[0] ** 2)
     chi2 = reduced_chi_square(sel.value, sigma2, model, model_var, layout.ndim)
     # the emulator against this independent full simulation, over the emulated bins
-    em_mean, em_var = em.predict(z[:, : layout.n_physics])
+    em_mean, em_var, em_level = em.predict(z[:, : layout.n_physics])
     step = em.step_nm
     n = result.provenance.photons
     p = np.maximum(y[0], 0) * step
     var_full = np.maximum(p * (1 - p), 1.0 / n) / max(n - 1, 1) / step**2
-    c = float(np.mean((em_mean[0] - y[0]) ** 2 / (em_var[0] + var_full)))
+    c2, _ = rank1_gaussian(em_mean - y, em_var + var_full[None, :], em_mean, em_level)
+    c = float(c2[0] / y.shape[1])
     bins = int(y.shape[1])
     limit = 1.0 + 4.0 * math.sqrt(2.0 / bins)
     emulator_check = {"name": "emulator agrees with the best-fit full simulation", "chi2_per_bin": c, "bins": bins,
                       "passed": bool(c <= limit),
-                      "threshold": f"<= 1 + 4 sqrt(2 / bins) = {limit:.4g} (variance: emulator's, with its "
-                                   "measured error, plus the simulation's)"}
+                      "threshold": f"<= 1 + 4 sqrt(2 / bins) = {limit:.4g} (covariance: emulator's, with its "
+                                   "measured errors, plus the simulation's)"}
     summary = {"parameters": {name: float(v) for name, v in zip(layout.names, natural)},
                "log_posterior": chain.map_log_prob, "reduced_chi_square": chi2["value"], "photons": int(n),
                "seed": int(seed), "scene_sha256": scene_sha256(scene), "scene": "best_fit_scene.json",
@@ -414,7 +432,7 @@ def _write_outputs(out: Path, result: CalibrationResult, best: dict, sel: Select
     chain = result.chain
     rng = np.random.default_rng([spec.sampler.seed, 11])
     take = rng.choice(chain.samples.shape[0], size=min(PREDICTIVE_DRAWS, chain.samples.shape[0]), replace=False)
-    mu, _ = posterior.predict(chain.samples[take])
+    mu = posterior.predict(chain.samples[take])[0]
     q = np.percentile(mu, [2.5, 16, 50, 84, 97.5], axis=0)
     band = dict(zip(("p2_5", "p16", "median", "p84", "p97_5"), q))
     title = (f"{spec.observable.signal} at detector '{spec.observable.detector}': reduced chi-square "

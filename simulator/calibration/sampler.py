@@ -231,7 +231,8 @@ def run(log_prob: Callable[[np.ndarray], np.ndarray], initial: Callable[[], np.n
     evaluations = 0
     while not converged and steps < max_steps:
         n = min(check_every - steps % check_every, max_steps - steps)
-        for state in sampler.sample(state, iterations=n, store=True):
+        for new_state in sampler.sample(state, iterations=n, store=True):
+            state = new_state
             steps += 1
             evaluations += walkers
             if progress is not None and (steps % 10 == 0 or steps == max_steps):
