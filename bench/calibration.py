@@ -4,6 +4,7 @@ EGFP cuvette, and report the wall time, the full simulations spent and the forwa
 Usage::
 
     python bench/calibration.py [--threads T] [--photons N] [--out DIR] [--json]
+    python bench/calibration.py --forward-model-study [--threads T]
 
 Scene: ``examples/egfp_scattering_cuvette.json`` (EGFP in an Intralipid-like scatterer, mu_s(lambda) =
 at_500nm_per_cm x (lambda / 500 nm)^-2.4, g = 0.7, 1 cm cuvette, 488 nm pencil beam). Observable: everything the
@@ -15,6 +16,12 @@ scale is free (3 sampled parameters).
 Lab data: a full simulation at the truth (1e-5 M, 100 cm^-1) with 10^6 photons and a seed no design run uses,
 times a scale of 1e4, plus Gaussian noise of sd 2% of each value and 0.5% of the fluorescence peak; the stated
 sigma also includes that simulation's own Monte Carlo error (so it is honest).
+
+``--forward-model-study`` instead compares forward-model designs at the same cost per point (independent seeds or
+common random numbers, 32 or 64 points of 2e5 photons) against reference simulations of 2e6 photons at 4 points
+of the prior box that no design uses: the chi-square per bin of emulator minus reference against the emulator's
+claimed variance (Monte Carlo only, and with its measured errors) plus the reference's, and the RMS relative
+difference in the fluorescence band (500-650 nm) and at the 488 nm line.
 
 Reported: wall time of the calibration (design and hold-out simulations, fitting, sampling to convergence, the
 best-fit re-simulation), the number of full simulations, the emulator's measured error (hold-out, and against the
@@ -38,6 +45,74 @@ sys.path.insert(0, str(ROOT))
 TRUTH = {"concentration_M": 1e-5, "scattering_per_cm": 100.0, "scale": 1e4}
 
 
+def study(threads: int) -> dict:
+    """Forward-model designs against 2e6-photon references (see the module docstring)."""
+    from simulator.calibration import build_forward_model, load_spec, parse_lab_data
+    from simulator.calibration.emulator import simulate_spectrum
+    from simulator.calibration.labdata import select
+    from simulator.calibration.posterior import rank1_gaussian
+    from simulator.calibration.run import _window
+
+    scene = json.loads((ROOT / "examples" / "egfp_scattering_cuvette.json").read_text())
+    lam = np.arange(470.0, 651.0, 1.0)
+    data = parse_lab_data("wavelength_nm,value,sigma\n" + "".join(f"{w},1,1\n" for w in lam))
+    points = np.array([[-5.3, 1.7], [-4.8, 2.3], [-5.1, 2.05], [-4.65, 1.6]])  # log10 c, log10 mu_s(500)
+    refs = []
+    for k, z in enumerate(points):
+        model = load_spec(_spec(scene, 200_000, None))
+        sc = model.scene_at(10.0**z)
+        refs.append(simulate_spectrum(sc, detector=1, signal="total", bins=slice(None), photons=2_000_000,
+                                      seed=5 * 10**6 + k, threads=threads))
+    out = {}
+    for seeds, n in (("independent", 32), ("common", 32), ("independent", 64)):
+        spec = _spec(scene, 200_000, n)
+        spec["forward_model"]["seeds"] = seeds
+        model = load_spec(spec)
+        g = model.scene.spectral_grid
+        sel = select(data, detector="front", grid_lo_nm=g.start_nm, grid_hi_nm=g.stop_nm, range_nm=(470, 650),
+                     shift_margin_nm=0, n_parameters=3)
+        w = _window(model, sel, 0.0)
+        t0 = time.perf_counter()
+        b = build_forward_model(model, data, w, threads=threads)
+        build = time.perf_counter() - t0
+        em = b.emulator
+        wl = em.wavelength_nm
+        fl, line = (wl >= 500) & (wl <= 650), np.argmin(np.abs(wl - 488))
+        rows = []
+        for z, ref in zip(points, refs):
+            rv, rvar = ref.value[w], ref.variance[w]
+            m0, v0, l0 = em.predict(z[None, :], with_error=False)
+            m1, v1, l1 = em.predict(z[None, :])
+            c0, _ = rank1_gaussian(m0 - rv, v0 + rvar, m0, l0)
+            c1, _ = rank1_gaussian(m1 - rv, v1 + rvar, m1, l1)
+            rows.append({"chi2_per_bin_mc_only": float(c0[0] / rv.size), "chi2_per_bin": float(c1[0] / rv.size),
+                         "fluorescence_rms_rel": float(np.sqrt(np.mean((m0[0][fl] - rv[fl]) ** 2)
+                                                               / np.mean(rv[fl] ** 2))),
+                         "reference_fluorescence_rms_rel_noise": float(np.sqrt(np.mean(rvar[fl])
+                                                                               / np.mean(rv[fl] ** 2))),
+                         "line_rel": float((m0[0][line] - rv[line]) / rv[line])})
+        out[f"{seeds}-{n}"] = {"build_s": build, "simulations": b.simulations, "eps_shape": em.eps_shape,
+                               "eps_level": em.eps_level, "components": em.components,
+                               "shape_smoother": list(em.shape_model), "points": rows}
+    return out
+
+
+def _spec(scene: dict, photons: int, design_points: int | None) -> dict:
+    return {
+        "scene": scene,
+        "observable": {"detector": "front", "signal": "total", "range_nm": [470.0, 650.0]},
+        "parameters": [
+            {"name": "concentration_M", "path": "medium.fluorophores.0.concentration_M",
+             "prior": {"kind": "log_uniform", "low": 3e-6, "high": 3e-5}},
+            {"name": "scattering_per_cm", "path": "medium.scattering_per_cm",
+             "prior": {"kind": "log_uniform", "low": 30.0, "high": 300.0}},
+        ],
+        "instrument": {"scale": "free"},
+        "sampler": {"seed": 1},
+        "forward_model": {"photons": photons, **({"design_points": design_points} if design_points else {})},
+    }
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--threads", type=int, default=None, help="numba threads (default: all)")
@@ -46,6 +121,7 @@ def main() -> int:
     ap.add_argument("--data-photons", type=int, default=1_000_000)
     ap.add_argument("--out", type=Path, default=None, help="output folder (default: a temporary one)")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
+    ap.add_argument("--forward-model-study", action="store_true", help="compare forward-model designs instead")
     args = ap.parse_args()
 
     import numba
@@ -57,21 +133,11 @@ def main() -> int:
 
     threads = args.threads or numba.config.NUMBA_NUM_THREADS
     t_warm = warmup()
+    if args.forward_model_study:
+        print(json.dumps(study(threads), indent=1))
+        return 0
     scene = json.loads((ROOT / "examples" / "egfp_scattering_cuvette.json").read_text())
-    spec = {
-        "scene": scene,
-        "observable": {"detector": "front", "signal": "total", "range_nm": [470.0, 650.0]},
-        "parameters": [
-            {"name": "concentration_M", "path": "medium.fluorophores.0.concentration_M",
-             "prior": {"kind": "log_uniform", "low": 3e-6, "high": 3e-5}},
-            {"name": "scattering_per_cm", "path": "medium.scattering_per_cm",
-             "prior": {"kind": "log_uniform", "low": 30.0, "high": 300.0}},
-        ],
-        "instrument": {"scale": "free"},
-        "sampler": {"seed": 1},
-        "forward_model": {"photons": args.photons, **({"design_points": args.design_points}
-                                                        if args.design_points else {})},
-    }
+    spec = _spec(scene, args.photons, args.design_points)
     model = load_spec(spec)
     truth_scene = model.scene_at([TRUTH["concentration_M"], TRUTH["scattering_per_cm"]])
     grid = truth_scene.spectral_grid.centres_nm

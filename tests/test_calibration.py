@@ -113,14 +113,16 @@ def test_summary_keys_and_checks(recovered):
 
 def test_emulator_error_is_measured_and_small(recovered):
     _, result = recovered
-    h = result.summary["forward_model"]["holdout"]
-    # after adding the measured errors the hold-out residuals are Monte Carlo noise (chi2 per bin ~ 1)
-    assert h["points"] == 8
-    assert h["shape_chi2_per_bin_mc_only"] < 1.5 and h["level_chi2_mc_only"] < 3.0
-    assert result.summary["forward_model"]["relative_error"]["shape_per_bin"] < 0.05
-    # band totals: the worst hold-out point within 4 sigma of (Monte Carlo noise + measured level error)
-    level = result.summary["forward_model"]["relative_error"]["level"]
-    assert h["band_total_relative_error_max"] < 4 * np.hypot(h["band_total_relative_noise_rms"], level), h
+    fm = result.summary["forward_model"]
+    h = fm["holdout"]
+    assert h["points"] == 8 and fm["holdout_photons"] == 4 * fm["photons"]
+    # the propagated Monte Carlo variance is right within a factor 3 in sd; no extra relative error was needed
+    assert 1.0 <= fm["error_inflation"]["shape_per_bin"] < 3.0 and 1.0 <= fm["error_inflation"]["level"] < 3.0
+    assert fm["relative_error"] == {"shape_per_bin": 0.0, "level": 0.0}
+    # band totals: the worst hold-out point within 4 sigma of the (inflated) Monte Carlo noise
+    assert h["band_total_relative_error_max"] < 4 * fm["error_inflation"]["level"] * h["band_total_relative_noise_rms"]
+    # the design spans the prior box widened by 10% of its width on each side (log10 c: 1 decade, mu_s: 1 decade)
+    np.testing.assert_allclose(fm["design_box"]["low"], [np.log10(3e-6) - 0.1, np.log10(5.0) - 0.1])
 
 
 def test_resume_reuses_simulations_and_chain(recovered):
@@ -217,9 +219,11 @@ def test_written_data_round_trips(tmp_path):
 
 @pytest.mark.slow
 def test_coverage_over_many_data_sets():
-    """Over 20 independent synthetic data sets (noise and truth simulation seeds), the central 68% and 95%
-    intervals must contain the truth at rates consistent with 68% and 95% (binomial: at least 9 and 16 of 20,
-    each a 1-in-100-or-rarer failure for a calibrated posterior), for every parameter."""
+    """Simulation-based calibration: 20 truths drawn from the prior (concentration, scattering and scale), one
+    synthetic data set each. A calibrated posterior covers the truth with its central 68% and 95% intervals at
+    those rates on average over the prior (at one fixed truth it need not: where the data leave a ridge the prior
+    bounds, intervals over-cover). Binomial bounds: 8..19 of 20 for 68%, >= 16 of 20 for 95% (each side a
+    1-in-50-or-rarer failure for a calibrated posterior), per parameter; the counts are printed."""
     spec = recovery_spec()
     model = load_spec(spec)
     first, _ = synthetic(spec, [TRUTH["conc"], TRUTH["mus"]], scale=TRUTH["scale"], seed=100, photons=100_000)
@@ -234,12 +238,16 @@ def test_coverage_over_many_data_sets():
     hits68 = dict.fromkeys(TRUTH, 0)
     hits95 = dict.fromkeys(TRUTH, 0)
     n = 20
+    rng = np.random.default_rng(20240605)
     for seed in range(100, 100 + n):
-        text, _ = synthetic(spec, [TRUTH["conc"], TRUTH["mus"]], scale=TRUTH["scale"], seed=seed, photons=100_000)
+        truth = {"conc": 10 ** rng.uniform(np.log10(3e-6), np.log10(3e-5)),
+                 "mus": 10 ** rng.uniform(np.log10(5.0), np.log10(50.0)), "scale": 10 ** rng.uniform(3, 5)}
+        text, _ = synthetic(spec, [truth["conc"], truth["mus"]], scale=truth["scale"], seed=seed, photons=100_000)
         s = calibrate(recovery_spec(sampler={"seed": seed}), parse_lab_data(text), forward_model=bundle).summary
-        for name, value in TRUTH.items():
+        for name, value in truth.items():
             hits68[name] += inside(s, name, value, "p16", "p84")
             hits95[name] += inside(s, name, value)
+    print(f"coverage over {n} data sets: 68% intervals {hits68}, 95% intervals {hits95}")
     for name in TRUTH:
         assert hits95[name] >= 16, (name, hits68, hits95)
-        assert 9 <= hits68[name], (name, hits68, hits95)
+        assert 8 <= hits68[name] <= 19, (name, hits68, hits95)

@@ -17,11 +17,12 @@ Why and how well: ``docs/calibration.md``. In short:
 4. **Variance.** Because the smoother is linear, the Monte Carlo variance of a prediction follows exactly from
    the design's variances: ``Var = sum_j w_j^2 Var_j`` (propagated through the PCA projection). With common
    random numbers the design noise is shared, so a prediction keeps the full variance of one simulation.
-5. **Measured error.** ``m`` hold-out simulations at fresh points (Latin hypercube) with fresh seeds: the
-   residuals between emulator and simulation, against their two variances, give the emulator's relative errors
-   beyond Monte Carlo noise, of the band total (``eps_level``) and of the shape per bin (``eps_shape``): the
-   smallest values for which the hold-out chi-squares are 1. The likelihood adds ``(eps_shape Y)^2`` to each
-   bin's variance and ``(Var log T + eps_level^2) Y Y^T`` as a common (rank-one) covariance.
+5. **Measured error.** ``m`` hold-out simulations (4x the photons) at fresh points of the prior box (Latin
+   hypercube) with fresh seeds: the residuals between emulator and simulation, against their two variances,
+   scale the emulator's propagated standard deviation by ``kappa >= 1`` (and, past ``KAPPA_MAX``, add a relative
+   error ``eps``) until the hold-out chi-square per degree of freedom is 1, separately for the band total
+   (``kappa_level``) and the shape per bin (``kappa_shape``). The likelihood uses the inflated per-bin variance and
+   ``(kappa_level^2 Var log T + eps_level^2) Y Y^T`` as a common (rank-one) covariance.
 """
 
 from __future__ import annotations
@@ -44,6 +45,8 @@ KERNELS = (("thin_plate_spline", 1), ("cubic", 1), ("quintic", 2), ("linear", 0)
 SMOOTHING = (0.0, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0)
 """Smoothing candidates (added to the kernel matrix's diagonal; the design lies in the unit box)."""
 MAX_COMPONENTS = 16
+MIN_BIN_COUNTS = 10.0
+"""Bins with fewer counts per design run (on average) do not score the smoother or measure its error."""
 
 Progress = Callable[[str, int, int], None]
 """``progress(stage, done, total)``."""
@@ -65,6 +68,10 @@ class Spectrum:
     band_total: float
     """photons per launched photon over the bins"""
     band_total_variance: float
+    shape_variance: np.ndarray
+    """variance of the shape ``value / band_total`` per bin: multinomial on the photons detected in the band,
+    ``f (1 - f) / (C step^2)`` with ``f`` the bin's fraction of the ``C`` counts (floored at one count), which is
+    uncorrelated with the band total"""
     elapsed_s: float
 
 
@@ -105,10 +112,13 @@ def simulate_spectrum(scene: Scene, *, detector: int, signal: str, bins: slice, 
     step = scene.spectral_grid.step_nm
     p = counts / n
     var_p = np.maximum(p * (1.0 - p), 1.0 / n) / max(n - 1, 1)
-    total = counts.sum() / n
+    c = counts.sum()
+    total = c / n
+    f = counts / max(c, 1.0)
+    var_shape = np.maximum(f * (1.0 - f), 1.0 / max(c, 1.0)) / max(c, 1.0) / step**2
     return Spectrum(value=p / step, variance=var_p / step**2, band_total=float(total),
                     band_total_variance=float(max(total * (1 - total), 1.0 / n) / max(n - 1, 1)),
-                    elapsed_s=time.perf_counter() - t0)
+                    shape_variance=var_shape, elapsed_s=time.perf_counter() - t0)
 
 
 @dataclass
@@ -121,6 +131,7 @@ class Runs:
     variance: np.ndarray
     band_total: np.ndarray
     band_total_variance: np.ndarray
+    shape_variance: np.ndarray
     elapsed_s: np.ndarray
     scene_sha256: list[str] = field(default_factory=list)
 
@@ -144,6 +155,7 @@ def run_points(z: np.ndarray, seeds: np.ndarray, scene_at: Callable[[np.ndarray]
                 value=np.array([s.value for s in out]), variance=np.array([s.variance for s in out]),
                 band_total=np.array([s.band_total for s in out]),
                 band_total_variance=np.array([s.band_total_variance for s in out]),
+                shape_variance=np.array([s.shape_variance for s in out]),
                 elapsed_s=np.array([s.elapsed_s for s in out]), scene_sha256=shas)
 
 
@@ -269,6 +281,10 @@ class Emulator:
     """Relative error of the shape per bin beyond Monte Carlo noise, measured on the hold-out runs."""
     eps_level: float = 0.0
     """Relative error of the band total (common to all bins) beyond Monte Carlo noise, measured likewise."""
+    kappa_shape: float = 1.0
+    """Factor on the shape's propagated Monte Carlo standard deviation, measured on the hold-out runs (>= 1)."""
+    kappa_level: float = 1.0
+    """Factor on the level's propagated Monte Carlo standard deviation, measured likewise."""
     holdout: dict = field(default_factory=dict)
     _w_shape: Smoother | None = None
     _w_total: Smoother | None = None
@@ -279,6 +295,9 @@ class Emulator:
     _v1: np.ndarray | None = None
     _v2: np.ndarray | None = None
     _v3: np.ndarray | None = None
+    informative: np.ndarray | None = None
+    """Bins with at least ``MIN_BIN_COUNTS`` counts per design run on average: the ones that score the smoother
+    and measure the error (a bin with no counts agrees with anything)."""
 
     # -------------------------------------------------------------- fitting
     @classmethod
@@ -304,10 +323,14 @@ class Emulator:
         logt = np.log(t)
         var_logt = design.band_total_variance / t**2
         shape = design.value / t[:, None]
-        var_shape = design.variance / t[:, None] ** 2
+        var_shape = design.shape_variance
         mean = shape.mean(axis=0)
         white = np.sqrt(var_shape.mean(axis=0))
         white = np.maximum(white, 1.0 / (photons * step_nm * t.mean()))
+        counts = design.value.mean(axis=0) * photons * step_nm
+        informative = counts >= MIN_BIN_COUNTS
+        if informative.sum() < 2:
+            informative = np.ones_like(counts, dtype=bool)
         x = (shape - mean) / white
         _, sv, vt = np.linalg.svd(x, full_matrices=False)
         kmax = int(min(MAX_COMPONENTS, n - 1, vt.shape[0]))
@@ -331,7 +354,7 @@ class Emulator:
                 wc = w @ centred
                 for k in range(1, kmax + 1):
                     pred = mean + wc @ projector(k)
-                    score = float(np.mean(((shape - pred) / white) ** 2))
+                    score = float(np.mean(((shape - pred)[:, informative] / white[informative]) ** 2))
                     if score < best_shape[0]:
                         best_shape = (score, (kernel, degree, s, k))
             if best_shape[1] is None or best_total[1] is None:
@@ -351,6 +374,7 @@ class Emulator:
                  shape_model=(str(shape_model[0]), int(shape_model[1]), float(shape_model[2])),
                  total_model=(str(total_model[0]), int(total_model[1]), float(total_model[2])),
                  components=components, cv=cv)
+        em.informative = informative
         em._w_shape = Smoother(u, *em.shape_model)
         em._w_total = Smoother(u, *em.total_model)
         a = projector(components)
@@ -380,10 +404,10 @@ class Emulator:
         shape = self._mean + ws @ self._sa
         t = np.exp(wt @ self._logt)
         if self.seeds_mode == "common":
-            # shared design noise does not average out: one simulation's variance
-            p = np.maximum(shape * t[:, None], 0.0) * self.step_nm
-            var_y = np.maximum(p * (1 - p), 1.0 / self.photons) / max(self.photons - 1, 1) / self.step_nm**2
-            var_shape = var_y / t[:, None] ** 2
+            # shared design noise does not average out: one simulation's variance (multinomial shape)
+            c = np.maximum(self.photons * t, 1.0)[:, None]
+            f = np.clip(shape * self.step_nm, 0.0, 1.0)
+            var_shape = np.maximum(f * (1 - f), 1.0 / c) / c / self.step_nm**2
             var_logt = np.maximum(1.0 - t, 0.0) / (self.photons * t)
         else:
             var_shape = np.maximum(self._v1 + ws @ self._v2 + (ws * ws) @ self._v3, 0.0)
@@ -393,9 +417,11 @@ class Emulator:
     def predict(self, z: np.ndarray, *, with_error: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Spectrum at points ``z`` (shape (W, d), sampled coordinates) and its error model.
 
-        The prediction ``Y = T S`` has two error terms: one per bin (the shape's), ``T^2 Var S + (eps_shape Y)^2``,
-        and one common to all bins (the level's, fully correlated): a relative variance
-        ``Var log T + eps_level^2``. The measured errors ``eps_*`` are included when ``with_error``.
+        The prediction ``Y = T S`` has two error terms: one per bin (the shape's),
+        ``kappa_shape^2 T^2 Var S + (eps_shape Y)^2``, and one common to all bins (the level's, fully correlated):
+        a relative variance ``kappa_level^2 Var log T + eps_level^2``. ``Var`` is the Monte Carlo variance
+        propagated from the design; the factors ``kappa_*`` and errors ``eps_*`` measured on the hold-out runs are
+        applied when ``with_error`` (otherwise ``kappa = 1``, ``eps = 0``).
 
         Returns
         -------
@@ -411,62 +437,83 @@ class Emulator:
         var = t[:, None] ** 2 * var_shape
         level = var_logt.copy()
         if with_error:
-            var = var + (self.eps_shape * mean) ** 2
-            level = level + self.eps_level**2
+            var = self.kappa_shape**2 * var + (self.eps_shape * mean) ** 2
+            level = self.kappa_level**2 * level + self.eps_level**2
         return mean, var, level
 
     # -------------------------------------------------------------- measured error
     def validate(self, runs: Runs) -> dict:
-        """Measure the emulator's error on hold-out simulations ``runs``; sets :attr:`eps_shape`, :attr:`eps_level`.
+        """Measure the emulator's error on hold-out simulations ``runs``; sets ``kappa_*`` and ``eps_*``.
 
-        Level: ``eps_level`` is the smallest relative error of the band total, beyond both Monte Carlo variances,
-        for which the hold-out chi-square of ``log T`` is 1 per point. Shape: ``eps_shape`` likewise for the
-        shapes ``Y / T``, per bin. Returns a dict of figures (also kept in :attr:`holdout`).
+        For the level (``log T``) and for the shape (``Y / T``, per bin) separately: the hold-out residuals are
+        compared with the hold-out's Monte Carlo variance plus the emulator's propagated one. If their
+        chi-square per degree of freedom exceeds 1, the emulator's standard deviation is scaled up by the
+        ``kappa >= 1`` that brings it to 1 (at most ``KAPPA_MAX``); if that is not enough, a relative error ``eps``
+        is added. Returns a dict of figures (also kept in :attr:`holdout`).
         """
         t, shape, var_shape, var_logt = self.parts(runs.z)
         th = runs.band_total
         dl = np.log(t) - np.log(th)
-        var_l = var_logt + runs.band_total_variance / th**2
-        e_level2 = _excess(dl**2, var_l, np.ones_like(dl))
+        var_lh = runs.band_total_variance / th**2
+        k2_level, e2_level = _inflate(dl**2, var_lh, var_logt, np.ones_like(dl))
         sh = runs.value / th[:, None]
         rs = shape - sh
-        var_s = var_shape + runs.variance / th[:, None] ** 2
-        e_shape2 = _excess(rs**2, var_s, shape**2)
-        self.eps_level, self.eps_shape = float(np.sqrt(e_level2)), float(np.sqrt(e_shape2))
+        var_sh = runs.shape_variance
+        k = self.informative
+        k2_shape, e2_shape = _inflate(rs[:, k] ** 2, var_sh[:, k], var_shape[:, k], shape[:, k] ** 2)
+        self.kappa_level, self.eps_level = float(np.sqrt(k2_level)), float(np.sqrt(e2_level))
+        self.kappa_shape, self.eps_shape = float(np.sqrt(k2_shape)), float(np.sqrt(e2_shape))
         mean = t[:, None] * shape
         r = mean - runs.value
         var_pred = t[:, None] ** 2 * var_shape + mean**2 * var_logt[:, None]
+        shape_var = var_sh + k2_shape * var_shape + e2_shape * shape**2
         self.holdout = {
             "points": int(runs.z.shape[0]),
+            "kappa_shape": self.kappa_shape,
             "eps_shape": self.eps_shape,
+            "kappa_level": self.kappa_level,
             "eps_level": self.eps_level,
-            "shape_chi2_per_bin_mc_only": float(np.mean(rs**2 / var_s)),
-            "level_chi2_mc_only": float(np.mean(dl**2 / var_l)),
+            "informative_bins": int(k.sum()),
+            "shape_chi2_per_bin_mc_only": float(np.mean(rs[:, k] ** 2 / (var_sh + var_shape)[:, k])),
+            "level_chi2_mc_only": float(np.mean(dl**2 / (var_lh + var_logt))),
             "chi2_per_bin_mc_only": float(np.mean(r**2 / (var_pred + runs.variance))),
-            "chi2_per_bin_by_point": np.mean(rs**2 / (var_s + e_shape2 * shape**2), axis=1).tolist(),
+            "shape_chi2_per_bin_by_point": np.mean(rs[:, k] ** 2 / shape_var[:, k], axis=1).tolist(),
             "rms_relative_residual": float(np.sqrt(np.sum(r**2) / np.sum(runs.value**2))),
             "rms_relative_noise_of_holdout": float(np.sqrt(np.sum(runs.variance) / np.sum(runs.value**2))),
             "rms_relative_noise_of_emulator": float(np.sqrt(np.sum(var_pred) / np.sum(runs.value**2))),
             "band_total_relative_error_rms": float(np.sqrt(np.mean(dl**2))),
             "band_total_relative_error_max": float(np.max(np.abs(dl))),
-            "band_total_relative_noise_rms": float(np.sqrt(np.mean(var_l))),
+            "band_total_relative_noise_rms": float(np.sqrt(np.mean(var_lh + var_logt))),
         }
         return self.holdout
 
 
-def _excess(r2: np.ndarray, var: np.ndarray, scale2: np.ndarray) -> float:
-    """Smallest ``e2 >= 0`` with ``mean(r2 / (var + e2 scale2)) <= 1`` (0 when the variances already explain r2)."""
+KAPPA_MAX = 10.0
+
+
+def _inflate(r2: np.ndarray, var_holdout: np.ndarray, var_emulator: np.ndarray, scale2: np.ndarray
+             ) -> tuple[float, float]:
+    """``(kappa^2, eps^2)``: the smallest inflation of the emulator's variance, then added relative error, for
+    which ``mean(r2 / (var_holdout + kappa^2 var_emulator + eps^2 scale2)) <= 1``."""
+    k2 = _excess(r2, var_holdout + var_emulator, var_emulator, cap=KAPPA_MAX**2 - 1.0) + 1.0
+    e2 = _excess(r2, var_holdout + k2 * var_emulator, scale2) if k2 >= KAPPA_MAX**2 else 0.0
+    return k2, e2
+
+
+def _excess(r2: np.ndarray, var: np.ndarray, scale2: np.ndarray, cap: float = 1e12) -> float:
+    """Smallest ``e2 >= 0`` with ``mean(r2 / (var + e2 scale2)) <= 1`` (0 when the variances already explain r2),
+    at most ``cap``."""
 
     def chi2(e2: float) -> float:
         return float(np.mean(r2 / (var + e2 * scale2)))
 
     if chi2(0.0) <= 1.0:
         return 0.0
-    hi = 1e-12
+    if chi2(cap) > 1.0:
+        return cap
+    hi = min(1e-12, cap)
     while chi2(hi) > 1.0:
-        hi *= 10.0
-        if hi > 1e12:
-            return hi
+        hi = min(hi * 10.0, cap)
     return float(brentq(lambda x: chi2(x) - 1.0, 0.0, hi, xtol=1e-300, rtol=1e-10))
 
 
@@ -476,6 +523,7 @@ def save_runs(prefix: str, runs: Runs) -> dict:
     return {f"{prefix}_z": runs.z, f"{prefix}_seeds": runs.seeds, f"{prefix}_value": runs.value,
             f"{prefix}_variance": runs.variance, f"{prefix}_band_total": runs.band_total,
             f"{prefix}_band_total_variance": runs.band_total_variance, f"{prefix}_elapsed_s": runs.elapsed_s,
+            f"{prefix}_shape_variance": runs.shape_variance,
             f"{prefix}_scene_sha256": np.asarray(runs.scene_sha256, dtype="U64")}
 
 
@@ -484,4 +532,5 @@ def load_runs(prefix: str, store) -> Runs:
     return Runs(z=store[f"{prefix}_z"], seeds=store[f"{prefix}_seeds"], value=store[f"{prefix}_value"],
                 variance=store[f"{prefix}_variance"], band_total=store[f"{prefix}_band_total"],
                 band_total_variance=store[f"{prefix}_band_total_variance"], elapsed_s=store[f"{prefix}_elapsed_s"],
+                shape_variance=store[f"{prefix}_shape_variance"],
                 scene_sha256=[str(s) for s in store[f"{prefix}_scene_sha256"]])

@@ -156,14 +156,17 @@ def build_forward_model(spec: CalibrationSpec, data: LabData, window: slice, *, 
                         progress: Progress | None = None, cache: Path | None = None) -> ForwardModelBundle:
     """Run (or load from ``cache``) the design and hold-out simulations and fit the emulator.
 
+    The design covers :meth:`CalibrationSpec.design_box`, the hold-out points the prior box.
+
     Seeds: design point j uses ``scene.seed + j`` ("independent") or ``scene.seed`` ("common"); hold-out point j
     uses the next unused seeds, so it is independent of the design.
     """
     t0 = time.perf_counter()
     key = forward_key(spec, window)
     priors = [p.prior for p in spec.parameters]
-    lo = np.array([p.box()[0] for p in priors])
-    hi = np.array([p.box()[1] for p in priors])
+    lo, hi = spec.design_box()
+    prior_lo = np.array([p.box()[0] for p in priors])
+    prior_hi = np.array([p.box()[1] for p in priors])
     n, m = spec.design_points(), spec.holdout_points()
     photons = spec.photons()
     base = spec.scene.seed
@@ -192,8 +195,9 @@ def build_forward_model(spec: CalibrationSpec, data: LabData, window: slice, *, 
     if design is None:
         z = design_points(lo, hi, n, base)
         design = run_points(z, design_seeds, scene_at, stage="design simulations", **common_args)
-        zh = holdout_points(lo, hi, m, base)
-        holdout = run_points(zh, holdout_seeds, scene_at, stage="hold-out simulations", **common_args)
+        zh = holdout_points(prior_lo, prior_hi, m, base)
+        holdout = run_points(zh, holdout_seeds, scene_at, stage="hold-out simulations",
+                             **{**common_args, "photons": spec.holdout_photons()})
         run_count = n + m
     try:
         em = Emulator.fit(design, lo=lo, hi=hi, wavelength_nm=wl, step_nm=grid.step_nm, photons=photons,
@@ -332,7 +336,9 @@ def calibrate(spec: CalibrationSpec | dict | str | Path, data: LabData | str | P
     from ..api import package_version, scene_sha256
 
     fm = {"kind": "emulator", "design_points": int(em.design.z.shape[0]),
-          "holdout_points": int(bundle.holdout.z.shape[0]), "photons": int(em.photons), "seeds": em.seeds_mode,
+          "holdout_points": int(bundle.holdout.z.shape[0]), "photons": int(em.photons),
+          "holdout_photons": int(spec.holdout_photons()), "seeds": em.seeds_mode,
+          "design_box": {"low": em.lo.tolist(), "high": em.hi.tolist()},
           "seed_ranges": bundle.seeds, "simulations": bundle.simulations + 1,
           "simulations_this_run": bundle.simulations_run + 1, "build_s": bundle.build_s,
           "design_simulation_s": float(np.sum(em.design.elapsed_s) + np.sum(bundle.holdout.elapsed_s)),
@@ -342,6 +348,7 @@ def calibrate(spec: CalibrationSpec | dict | str | Path, data: LabData | str | P
           "total_smoother": {"kernel": em.total_model[0], "degree": em.total_model[1],
                              "smoothing": em.total_model[2]},
           "cross_validation": em.cv, "holdout": em.holdout,
+          "error_inflation": {"shape_per_bin": em.kappa_shape, "level": em.kappa_level},
           "relative_error": {"shape_per_bin": em.eps_shape, "level": em.eps_level}}
     summary = {
         "parameters": parameters,

@@ -249,7 +249,10 @@ class ForwardModel(_Strict):
     fresh seeds to measure the emulator's error (default: max(8, design / 4)), each with ``photons`` photons
     (default: the scene's). ``seeds``: "independent" (design point j uses seed + j; default) or "common" (every
     design point uses the scene's seed: common random numbers). The best fit is re-simulated with
-    ``best_fit_photons`` (default 4 x photons).
+    ``best_fit_photons`` (default 4 x photons). Hold-out runs use ``holdout_photons`` (default 4 x photons): their
+    own noise must be small enough not to hide the emulator's error. The design covers the prior box widened by
+    ``design_margin`` of its width on each side (where the scene stays valid), so that the prior box is inside the
+    design rather than at its edges, where interpolation is worst.
     """
 
     kind: Literal["emulator"] = "emulator"
@@ -257,6 +260,8 @@ class ForwardModel(_Strict):
     holdout_points: Annotated[int, Field(ge=2, le=100_000)] | None = None
     photons: Annotated[int, Field(ge=100, le=10**12)] | None = None
     best_fit_photons: Annotated[int, Field(ge=100, le=10**13)] | None = None
+    holdout_photons: Annotated[int, Field(ge=100, le=10**13)] | None = None
+    design_margin: Annotated[float, Field(ge=0.0, le=1.0)] = 0.1
     seeds: Literal["independent", "common"] = "independent"
 
 
@@ -363,6 +368,24 @@ class CalibrationSpec(_Strict):
     def photons(self) -> int:
         """Photons per design / hold-out simulation."""
         return self.forward_model.photons or self.scene.photons
+
+    def holdout_photons(self) -> int:
+        """Photons per hold-out simulation."""
+        return self.forward_model.holdout_photons or 4 * self.photons()
+
+    def design_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The design's box in sampled coordinates: the prior box widened by ``design_margin`` on each side,
+        or not on a side where the widened value would make the scene invalid."""
+        base = self.scene.model_dump(mode="json")
+        keys = self.parameter_keys()
+        lo, hi = [], []
+        for p, k in zip(self.parameters, keys):
+            a, b = p.prior.box()
+            m = self.forward_model.design_margin * (b - a)
+            wa, wb = a - m, b + m
+            lo.append(wa if m > 0 and _field_problem(base, k, float(p.prior.from_z(wa))) is None else a)
+            hi.append(wb if m > 0 and _field_problem(base, k, float(p.prior.from_z(wb))) is None else b)
+        return np.array(lo), np.array(hi)
 
     def best_fit_photons(self) -> int:
         """Photons of the best-fit re-simulation."""
