@@ -92,7 +92,8 @@ def study(threads: int) -> dict:
                                                                                / np.mean(rv[fl] ** 2))),
                          "line_rel": float((m0[0][line] - rv[line]) / rv[line])})
         out[f"{seeds}-{n}"] = {"build_s": build, "simulations": b.simulations, "eps_shape": em.eps_shape,
-                               "eps_level": em.eps_level, "components": em.components,
+                               "eps_level": em.eps_level, "kappa_shape": em.kappa_shape,
+                               "kappa_level": em.kappa_level, "components": em.components,
                                "shape_smoother": list(em.shape_model), "points": rows}
     return out
 
@@ -191,7 +192,7 @@ def main() -> int:
         "design_points": fm["design_points"], "holdout_points": fm["holdout_points"],
         "photons_per_simulation": fm["photons"],
         "simulation_s": fm["design_simulation_s"], "sampling_s": s["sampler"]["elapsed_s"],
-        "emulator": {"relative_error_beyond_mc": fm["relative_error"],
+        "emulator": {"relative_error_beyond_mc": fm["relative_error"], "error_inflation": fm["error_inflation"],
                      "holdout_shape_chi2_per_bin_mc_only": fm["holdout"]["shape_chi2_per_bin_mc_only"],
                      "holdout_level_chi2_mc_only": fm["holdout"]["level_chi2_mc_only"],
                      "holdout_chi2_per_bin_mc_only": fm["holdout"]["chi2_per_bin_mc_only"],
@@ -219,8 +220,10 @@ def main() -> int:
               f"{fm['photons']:,} photons, {fm['design_simulation_s']:.1f} s; sampling "
               f"{s['sampler']['elapsed_s']:.1f} s, {s['diagnostics']['steps']} steps, converged "
               f"{s['diagnostics']['converged']})")
-        print(f"emulator: error beyond Monte Carlo noise {100 * fm['relative_error']['shape_per_bin']:.2f}% per bin "
-              f"(shape), {100 * fm['relative_error']['level']:.2f}% in level; hold-out chi2/bin "
+        print(f"emulator: Monte Carlo sd inflated x{fm['error_inflation']['shape_per_bin']:.2f} (shape), "
+              f"x{fm['error_inflation']['level']:.2f} (level); error beyond that "
+              f"{100 * fm['relative_error']['shape_per_bin']:.2f}% per bin, {100 * fm['relative_error']['level']:.2f}% "
+              "in level; hold-out chi2/bin "
               f"{fm['holdout']['chi2_per_bin_mc_only']:.3f}; at the truth vs 1e6 photons chi2/bin {chi2_truth:.3f}, "
               f"fluorescence RMS difference {100 * rel_truth_fl:.2f}% (noise {100 * noise_fl:.2f}%)")
         for n, r in recovery.items():

@@ -130,6 +130,8 @@ def _errors(spec: dict) -> str:
     ("parameters.0.path", "medium.fluorophores.0.emission", "is a tabulated spectrum"),
     ("parameters.0.path", "geometry.thickness_cm.x", "geometry.thickness_cm is a float"),
     ("parameters.0.path", "medium..x", "is not a dotted path"),
+    ("parameters.0.path", "photons", "'photons' is a Monte Carlo setting, not a property of the sample"),
+    ("parameters.0.path", "spectral_grid.step_nm", "defines the bins the data are compared in"),
     ("parameters.1.path", "medium.fluorophores.dye.concentration_M", "names the same field as parameters.0.path"),
     ("parameters.1.prior", {"kind": "uniform", "low": -5.0, "high": 50.0},
      "parameters.1.prior: its lowest value -5 is outside the valid range of scene.medium.scattering_per_cm"),
@@ -233,6 +235,14 @@ def test_paths_resolve_power_laws_and_names():
                                                                               "concentration_M"]
     with pytest.raises(PathError, match=r"indices 0 to 0\), not 2"):
         resolve_path(scene, "medium.fluorophores.2.concentration_M")
+
+
+def test_example_spec_validates():
+    from pathlib import Path
+
+    spec = load_spec(Path(__file__).parent.parent / "examples" / "egfp_calibration_spec.json")
+    assert [p.name for p in spec.parameters] == ["concentration_M", "scattering_per_cm"]
+    assert spec.parameter_keys()[1] == ["medium", "scattering_per_cm", "at_500nm_per_cm"]
 
 
 def test_scene_given_as_a_file_relative_to_the_spec(tmp_path):

@@ -80,6 +80,10 @@ def fit_plot(path: Path, wavelength_nm: np.ndarray, data: np.ndarray, sigma: np.
     ax.plot(wavelength_nm, best_model, color="#d62728", lw=1, label="best fit, full simulation")
     ax.errorbar(wavelength_nm, data, yerr=sigma, fmt=".", ms=3, color="k", elinewidth=0.5, label="lab data")
     ax.set_ylabel("signal (data units)")
+    mag = np.abs(data)
+    if mag.max() > 30 * max(np.median(mag), 1e-300):  # e.g. an elastic line over the fluorescence: symlog axis
+        ax.set_yscale("symlog", linthresh=float(max(np.median(mag), 1e-300)))
+        ax.set_ylabel("signal (data units, symlog)")
     ax.set_title(title)
     ax.legend(fontsize=8)
     total = np.sqrt(sigma**2 + best_sd**2)

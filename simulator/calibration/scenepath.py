@@ -16,6 +16,29 @@ class PathError(ValueError):
     """A parameter path that does not name a numeric field of the scene."""
 
 
+NOT_CALIBRATABLE = {
+    ("photons",): "is a Monte Carlo setting, not a property of the sample",
+    ("seed",): "is a Monte Carlo setting, not a property of the sample",
+    ("chunk_photons",): "is a Monte Carlo setting, not a property of the sample",
+    ("max_interactions_per_photon",): "is a Monte Carlo setting, not a property of the sample",
+    ("max_fluorescence_events",): "is a Monte Carlo setting, not a property of the sample",
+    ("spectral_grid",): "defines the bins the data are compared in; it cannot change during a calibration",
+    ("medium", "fluorophores", "*", "extinction_peak_per_M_per_cm"): (
+        "only rescales the database spectrum when the scene is resolved (it has no effect afterwards); "
+        "calibrate the concentration instead"),
+    ("medium", "fluorophores", "*", "dye_version"): "names a database record, not a number to calibrate",
+    ("medium", "solvent_version"): "names a database record, not a number to calibrate",
+}
+"""Numeric fields that a calibration parameter may not name, and why."""
+
+
+def _refused(keys: list[str | int]) -> str | None:
+    for pattern, why in NOT_CALIBRATABLE.items():
+        if len(keys) >= len(pattern) and all(p == "*" or p == k for p, k in zip(pattern, keys)):
+            return why
+    return None
+
+
 def _describe(node: Any) -> str:
     if isinstance(node, dict):
         if "wavelength_nm" in node:
@@ -78,6 +101,9 @@ def resolve_path(scene: dict, path: str) -> list[str | int]:
         else:
             raise PathError(f"'{path}' does not exist: {where} is {_describe(node)}, which has no field '{part}'")
         done = f"{done}.{part}" if done else part
+    why = _refused(keys)
+    if why:
+        raise PathError(f"'{path}' {why}")
     if isinstance(node, dict) and "at_500nm_per_cm" in node:
         keys.append("at_500nm_per_cm")
         node = node["at_500nm_per_cm"]
