@@ -93,8 +93,10 @@ def calibrate(
     d = result.summary["diagnostics"]
     fm = result.summary["forward_model"]
     state = "converged" if d["converged"] else "NOT converged (step cap reached)"
-    err.print(f"wrote {out}/summary.json: {state} after {d['steps']:,} steps; {fm['simulations_this_run']} full "
-              f"simulations this run; emulator error beyond Monte Carlo noise {100 * fm['relative_error']['shape_per_bin']:.2g}%"
-              f" per bin, {100 * fm['relative_error']['level']:.2g}% in level; "
-              f"reduced chi-square {result.summary['best_fit']['reduced_chi_square']:.3g}; "
+    n_sim = fm["simulations_this_run"]
+    inflation, extra = fm["error_inflation"], fm["relative_error"]
+    err.print(f"wrote {out}/summary.json: {state} after {d['steps']:,} steps; {n_sim} full simulation"
+              f"{'s' if n_sim != 1 else ''} this run; emulator sd x{inflation['shape_per_bin']:.2f} (shape), "
+              f"x{inflation['level']:.2f} (level), extra relative error {100 * extra['shape_per_bin']:.2g}% / "
+              f"{100 * extra['level']:.2g}%; reduced chi-square {result.summary['best_fit']['reduced_chi_square']:.3g}; "
               f"{time.perf_counter() - t0:.1f} s", highlight=False)

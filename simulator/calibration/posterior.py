@@ -12,9 +12,9 @@ noise level)::
     log L = -1/2 [(d - mu)^T C^-1 (d - mu) + log det(2 pi C)]
 
 where ``m`` is the emulated detector spectrum (linearly interpolated between bin centres), ``Var_m`` its per-bin
-variance (the Monte Carlo variance of the emulated shape plus the measured shape error ``(eps_shape m)^2``) and
-``c`` the relative variance of its level, common to all points (Monte Carlo variance of log T plus the measured
-``eps_level^2``). The rank-one term is inverted in closed form (Sherman-Morrison), so a likelihood costs O(points).
+variance (the propagated Monte Carlo variance of the emulated shape times the measured ``kappa_shape^2``, plus
+``(eps_shape m)^2``) and ``c`` the relative variance of its level, common to all points (``kappa_level^2 Var log T
++ eps_level^2``); see :meth:`~simulator.calibration.emulator.Emulator.predict`. The rank-one term is inverted in closed form (Sherman-Morrison), so a likelihood costs O(points).
 """
 
 from __future__ import annotations

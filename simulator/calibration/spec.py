@@ -9,8 +9,9 @@ JSON (or a dict), validated by :class:`CalibrationSpec` (pydantic v2, ``extra="f
                                              | {"kind": "truncated_normal", "mean", "sd", "low", "high"}}],
      "instrument": {"scale": "fixed" | "free", "background": "none" | "free", "wavelength_shift": "none" | "free",
                     "scale_value"?, "scale_prior"?, "background_prior"?, "shift_prior"?, "noise_prior"?},
-     "sampler": {"walkers"?, "max_steps"?, "seed"?, "check_every"?},
-     "forward_model": {"design_points"?, "holdout_points"?, "photons"?, "best_fit_photons"?, "seeds"?}}
+     "sampler": {"walkers"?, "max_steps"?, "seed"?, "check_every"?, "tau_multiple"?, "tau_rtol"?, "moves"?},
+     "forward_model": {"design_points"?, "holdout_points"?, "photons"?, "holdout_photons"?, "best_fit_photons"?,
+                       "seeds"?, "design_margin"?}}
 
 Units: the parameter's own (those of the scene field it names); wavelengths in nm; the instrument ``scale``
 multiplies the simulated detector signal (photons/nm per launched photon) into the data's units, and
