@@ -85,6 +85,10 @@ def _register_subcommands() -> None:
 
     app.command("serve")(serve)
 
+    from .calibration.cli import calibrate
+
+    app.command("calibrate")(calibrate)
+
 
 _register_subcommands()
 

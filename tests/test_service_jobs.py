@@ -168,3 +168,23 @@ def test_the_progress_callback_stops_a_job_for_each_reason():
         Reporter(FakeStore([False]), "j", "w", os.getppid(), 0.0)(0.5)
     with pytest.raises(ParentGone):
         Reporter(FakeStore([False]), "j", "w", me + 10**6, 3600)(0.5)
+
+
+def test_a_calibration_job_runs_on_the_worker_and_recovers_known_parameters(client):
+    """POST /calibrations with the recovery spec of tests/test_calibration.py and its synthetic data: the job runs
+    on the worker (progress, then succeeded) and its result holds the posterior summary, truths inside their 95%
+    intervals (the calibration's own recovery test asserts the same in-process)."""
+    from _calibration_scenes import recovery_spec
+    from test_calibration import TRUTH, inside, synthetic
+
+    text, _ = synthetic(recovery_spec(), [TRUTH["conc"], TRUTH["mus"]], scale=TRUTH["scale"], seed=3, photons=100_000)
+    r = client.post("/calibrations", json={"spec": recovery_spec(), "data": text})
+    assert r.status_code == 202, r.text
+    job = wait_job(client, r.json()["id"], timeout=300)
+    assert job["status"] == "succeeded", job
+    body = client.get(f"/jobs/{job['id']}/result").json()
+    assert body["kind"] == "calibration"
+    summary = body["result"]
+    summary = summary.get("summary", summary)
+    for name, value in TRUTH.items():
+        assert inside(summary, name, value), (name, value, summary["parameters"][name])
