@@ -180,6 +180,9 @@ class WorkerPool:
                         log.info("re-queued %d job(s) of %s", n, name)
                 except Exception:
                     log.exception("could not re-queue the jobs of %s", name)
+        if self.ready_queue is None:  # stopped already (a second lifespan shutdown): nothing left to close
+            self.procs.clear()
+            return
         try:
             self.ready_queue.close()
             self.ready_queue.join_thread()
