@@ -26,6 +26,8 @@ import math
 import numpy as np
 from pydantic import BaseModel
 
+from .lower import emission_distributions, source_distribution, source_indices
+
 N_SIGMA = 4.0
 LEDGER_TOLERANCE = 1e-9
 BOOTSTRAP_REPLICATES = 200
@@ -106,7 +108,7 @@ def mean_launched_energy(ki) -> float:
     """Mean energy of a launched photon, in units of hc / 1 nm (1 / wavelength in nm)."""
     if ki.source_line >= 0:
         return float(ki.inv_wavelength[ki.source_line])
-    p = np.diff(np.concatenate(([0.0], ki.source_cdf)))
+    p = source_distribution(ki)
     return float((p * ki.inv_wavelength[: p.size]).sum())
 
 
@@ -177,11 +179,8 @@ def anti_stokes_allowance(ki, result) -> float:
         return 0.0
     nb = ki.source_cdf.shape[0]
     energy = ki.inv_wavelength[:nb]
-    if ki.source_line >= 0:
-        e_source = float(ki.inv_wavelength[ki.source_line])
-    else:
-        e_source = float(energy[np.diff(np.concatenate(([0.0], ki.source_cdf))) > 0].min())
-    f = np.diff(np.concatenate((np.zeros((nf, 1)), ki.emission_cdf), axis=1), axis=1)
+    e_source = float(ki.inv_wavelength[source_indices(ki)].min())
+    f = emission_distributions(ki)
     gain = max(float((f[i] * np.maximum(energy - e_source, 0.0)).sum()) for i in range(nf) if ki.quantum_yield[i] > 0) \
         if np.any(ki.quantum_yield > 0) else 0.0
     if gain <= 0:
@@ -257,6 +256,7 @@ def spectral_checks(scene, result, ki, rng_seed: int) -> tuple[list[SpectralAgre
     rng = np.random.default_rng(rng_seed)
     excitation_index = ki.source_line if ki.source_line >= 0 else int(np.searchsorted(ki.source_cdf, 0.5))
     forward = result.provenance.estimator == "forward"
+    emission = emission_distributions(ki)
     for det in scene.face_detectors:
         spd = result.detectors[det.name]
         for i, f in enumerate(fls):
@@ -291,7 +291,7 @@ def spectral_checks(scene, result, ki, rng_seed: int) -> tuple[list[SpectralAgre
                 notes.append(f"detector '{det.name}', '{f.name}': {total} fluorescence photons detected, fewer than "
                              f"{MIN_COUNTS}; spectral agreement not assessed (run more photons)")
                 continue
-            e = np.diff(np.concatenate(([0.0], ki.emission_cdf[i])))
+            e = emission[i]
             angle, nrmse, peak, centroid = _metrics(counts, e, wl)
             boot = np.array([_metrics(replicate(), e, wl) for _ in range(BOOTSTRAP_REPLICATES)])
             sd = boot.std(axis=0, ddof=1)

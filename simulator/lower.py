@@ -82,6 +82,24 @@ class KernelInputs(NamedTuple):
     cam_band: np.ndarray  # (nc, nb) int64 spectral band of each output bin
 
 
+def emission_distributions(ki: KernelInputs) -> np.ndarray:
+    """Per-bin emission probabilities of each fluorophore, (nf, nb), from the cumulative ``emission_cdf``."""
+    nf = ki.quantum_yield.shape[0]
+    return np.diff(np.concatenate((np.zeros((nf, 1)), ki.emission_cdf), axis=1), axis=1)
+
+
+def source_distribution(ki: KernelInputs) -> np.ndarray:
+    """Per-bin photon probabilities of a spectral source, (nb,), from the cumulative ``source_cdf``."""
+    return np.diff(np.concatenate(([0.0], ki.source_cdf)))
+
+
+def source_indices(ki: KernelInputs) -> np.ndarray:
+    """Wavelength indices the source emits at: the line's, or the bins with photon probability."""
+    if ki.source_line >= 0:
+        return np.array([ki.source_line])
+    return np.nonzero(source_distribution(ki) > 0)[0]
+
+
 def _coefficient(value: float | CoefficientSpectrum | AnisotropySpectrum | PowerLaw,
                  wavelengths: np.ndarray) -> np.ndarray:
     if isinstance(value, (CoefficientSpectrum, AnisotropySpectrum, PowerLaw)):

@@ -29,6 +29,7 @@ import math
 import numpy as np
 from pydantic import BaseModel
 
+from .lower import emission_distributions, source_indices
 from .stopping import QUALITY_TARGETS
 
 CASCADE_SAFETY = 2.0
@@ -62,12 +63,6 @@ def _target(scene) -> float | None:
     return None
 
 
-def _source_indices(ki) -> np.ndarray:
-    if ki.source_line >= 0:
-        return np.array([ki.source_line])
-    return np.nonzero(np.diff(np.concatenate(([0.0], ki.source_cdf))) > 0)[0]
-
-
 def _sizes_cm(ki) -> tuple[float, float]:
     """Half the smallest and the sum of the finite inner dimensions (inf, inf for none)."""
     size = np.asarray(ki.inner_hi) - np.asarray(ki.inner_lo)
@@ -98,7 +93,7 @@ def reabsorption_probability(ki) -> float:
     length = total * np.maximum(1.0, mu_s_reduced * h) if math.isfinite(total) else np.full(nb, math.inf)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         p = np.where(mu_a > 0, mu_fl / np.where(mu_a > 0, mu_a, 1.0) * -np.expm1(-mu_a * length), 0.0)
-    f = np.diff(np.concatenate((np.zeros((nf, 1)), ki.emission_cdf), axis=1), axis=1)
+    f = emission_distributions(ki)
     w = f * ki.quantum_yield[:, None]
     weight = w.sum()
     return float((w.sum(axis=0) * p).sum() / weight) if weight > 0 else 0.0
@@ -111,7 +106,7 @@ def plan_scene(scene, ki) -> tuple[Plan, dict]:
     changes: dict = {}
     shortcuts: list[str] = []
     nf = ki.quantum_yield.shape[0]
-    src = _source_indices(ki)
+    src = source_indices(ki)
     cdf = ki.interact_cdf
     absorbs = np.zeros(nf, dtype=bool)
     for i in range(nf):

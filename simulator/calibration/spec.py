@@ -90,10 +90,9 @@ class _Prior(_Strict):
         return float(self.from_z(lo)), float(self.from_z(hi))
 
 
-class UniformPrior(_Prior):
-    """Uniform between ``low`` and ``high`` (the parameter's units)."""
+class _Bounded(_Prior):
+    """A prior with finite bounds ``low`` < ``high`` (the parameter's units), which are its box."""
 
-    kind: Literal["uniform"]
     low: float
     high: float
 
@@ -105,6 +104,12 @@ class UniformPrior(_Prior):
 
     def box(self):
         return self.low, self.high
+
+
+class UniformPrior(_Bounded):
+    """Uniform between ``low`` and ``high`` (the parameter's units)."""
+
+    kind: Literal["uniform"]
 
 
 class LogUniformPrior(_Prior):
@@ -148,21 +153,10 @@ class NormalPrior(_Prior):
         return out
 
 
-class TruncatedNormalPrior(NormalPrior):
+class TruncatedNormalPrior(_Bounded, NormalPrior):
     """Normal with ``mean`` and ``sd`` truncated to ``[low, high]``."""
 
     kind: Literal["truncated_normal"]
-    low: float
-    high: float
-
-    @model_validator(mode="after")
-    def _order(self):
-        if not self.high > self.low:
-            raise ValueError(f"'high' ({self.high:g}) must be greater than 'low' ({self.low:g})")
-        return self
-
-    def box(self):
-        return self.low, self.high
 
 
 Prior = Annotated[UniformPrior | LogUniformPrior | NormalPrior | TruncatedNormalPrior, Field(discriminator="kind")]

@@ -22,7 +22,7 @@ import numba
 import numpy as np
 
 from ..kernels.path_fluorescence import run_path_chunks
-from ..lower import KernelInputs
+from ..lower import KernelInputs, emission_distributions, source_indices
 from ..seeding import chunk_states
 from ..stopping import StoppingRule
 from .driver import run_batches
@@ -102,7 +102,7 @@ def emission_sampling(ki: KernelInputs) -> tuple[np.ndarray, np.ndarray]:
     if nf == 0:
         pdf = np.full(nb, 1.0 / nb)
     else:
-        f = np.diff(np.concatenate((np.zeros((nf, 1)), ki.emission_cdf), axis=1), axis=1)
+        f = emission_distributions(ki)
         pdf = (f * np.maximum(ki.quantum_yield, 1e-300)[:, None]).sum(axis=0)
         pdf = pdf / pdf.sum() if pdf.sum() > 0 else np.full(nb, 1.0 / nb)
     cdf = np.cumsum(pdf)
@@ -142,10 +142,7 @@ def tube_radii_cm(ki: KernelInputs) -> np.ndarray:
 
 def scatters_at_source(ki: KernelInputs) -> bool:
     """Whether the medium scatters at any wavelength the source emits."""
-    if ki.source_line >= 0:
-        idx = np.array([ki.source_line])
-    else:
-        idx = np.nonzero(np.diff(np.concatenate(([0.0], ki.source_cdf))) > 0)[0]
+    idx = source_indices(ki)
     return bool(np.any(ki.interact_cdf[idx, 0] * ki.mu_t[idx] > 0))
 
 

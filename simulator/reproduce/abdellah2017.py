@@ -283,12 +283,12 @@ def effective_path_length(counts: np.ndarray, emission: np.ndarray, mu_a_per_cm:
 
 
 def _path_lengths(scene, result) -> dict:
-    from ..lower import lower_scene
+    from ..lower import emission_distributions, lower_scene
 
     ki = lower_scene(scene)
     nb = scene.spectral_grid.n_bins
     mu_a = (ki.mu_t * (1.0 - ki.interact_cdf[:, 0]))[:nb]
-    emission = np.diff(np.concatenate(([0.0], ki.emission_cdf[0])))
+    emission = emission_distributions(ki)[0]
     step = scene.spectral_grid.step_nm
     out = {}
     for name, det in result.detectors.items():
