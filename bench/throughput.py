@@ -64,6 +64,7 @@ SCENES = {
             "spectral_grid": {"start_nm": 500.0, "stop_nm": 500.0, "step_nm": 1.0},
             "seed": 1,
             "chunk_photons": CHUNK,
+            "shortcuts": False,  # the analog kernel (the weighted elastic one: bench/shortcuts.py)
         },
         # per-core photons/s: C MCML, and a minimal numba kernel (measured on this 2-core machine by a colleague)
         "target_c_mcml": 3.7e6,
@@ -78,6 +79,7 @@ SCENES = {
             "spectral_grid": {"start_nm": 500.0, "stop_nm": 500.0, "step_nm": 1.0},
             "seed": 1,
             "chunk_photons": CHUNK,
+            "shortcuts": False,  # the analog kernel (the weighted elastic one: bench/shortcuts.py)
         },
         "target_c_mcml": 3.7e4,
         "target_numba_minimal": 7.9e4,

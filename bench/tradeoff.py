@@ -8,15 +8,23 @@ seconds, the error it reported and the error it had against the reference.
 Setups
 ------
 * MCML slab (van de Hulst's tables, as in tests/test_slab_adding_doubling.py): the diffuse reflectance,
-  reference 0.09739 (exact to its 5 decimals). Forward only: it has no fluorescence.
+  reference 0.09739 (exact to its 5 decimals). Forward only (it has no fluorescence), on the analog kernel
+  (``shortcuts: false``) and on the weighted elastic kernel the planner chooses.
 * The paper's EGFP cuvette (``fluorosim reproduce abdellah2017``'s scene at 0.06 mol/L in Intralipid): the side
   detector's fluorescence, single fluorescence event (so both estimators estimate the same quantity); reference
-  a long forward run, whose own error is printed and subtracted in quadrature.
-* A dilute fluorescein cuvette (1e-6 M in ethanol, clear, 1 cm, 490 nm): the side detector's fluorescence.
+  a long forward run (``--reference-photons``), whose own error is printed and subtracted in quadrature.
+* A dilute fluorescein cuvette (1e-6 M in ethanol, clear, 1 cm, 490 nm): the side detector's fluorescence;
+  reference a long path-fluorescence run (``--reference-paths``; that estimator is ~25x faster here, and its
+  agreement with the forward one is tested in tests/test_path_fluorescence.py).
+
+Besides the RMS error, each row reports how often the run's own reported standard error covered its actual
+error (|x - ref| <= se; about 68% for a Gaussian estimate, a little less here because the reference has an error
+of its own).
 
 Writes ``docs/performance.png`` and prints the markdown tables that docs/performance.md holds.
 
-Usage: python bench/tradeoff.py [--seeds 4] [--steps 4] [--threads 2] [--reference-photons N]
+Usage: python bench/tradeoff.py [--seeds 8] [--steps 4] [--threads 2] [--reference-photons N] [--reference-paths N]
+       [--presets quick,standard,reference]
 """
 
 from __future__ import annotations
@@ -63,6 +71,11 @@ def r_names(scene: dict) -> list[str]:
     return [d["name"] for d in scene["detectors"]]
 
 
+def coverage_fraction(xs: list[tuple[float, float]], ref: float) -> float:
+    """Share of runs whose reported standard error covers their actual error."""
+    return float(np.mean([abs(x - ref) <= se for x, se in xs])) if xs else math.nan
+
+
 def signal(result, setup: str) -> tuple[float, float]:
     if setup == "MCML slab":
         d = result.detectors["R"]
@@ -73,42 +86,53 @@ def signal(result, setup: str) -> tuple[float, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=4)
+    ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--steps", type=int, default=4)
     ap.add_argument("--threads", type=int, default=numba.config.NUMBA_NUM_THREADS)
-    ap.add_argument("--reference-photons", type=int, default=20_000_000)
-    ap.add_argument("--presets", default="quick,standard")
+    ap.add_argument("--reference-photons", type=int, default=160_000_000)
+    ap.add_argument("--reference-paths", type=int, default=8_000_000)
+    ap.add_argument("--presets", default="quick,standard,reference")
     a = ap.parse_args()
     warmup()
-    setups = {"MCML slab": (MCML, ("forward",), 10_000),
-              "paper EGFP cuvette": (paper_egfp(), ("forward", "path_fluorescence"), 20_000),
-              "dilute fluorescein cuvette": (FLUORESCEIN, ("forward", "path_fluorescence"), 50_000)}
+    # setup: (scene, variants (label, scene changes), first N, reference run (estimator, N) or None)
+    setups = {"MCML slab": (MCML, (("forward, analog", {"shortcuts": False}), ("forward, weighted elastic", {})),
+                            10_000, None),
+              "paper EGFP cuvette": (paper_egfp(), (("forward", {}),
+                                                    ("path_fluorescence", {"estimator": "path_fluorescence"})),
+                                     20_000, ("forward", a.reference_photons)),
+              "dilute fluorescein cuvette": (FLUORESCEIN, (("forward", {}),
+                                                           ("path_fluorescence", {"estimator": "path_fluorescence"})),
+                                             50_000, ("path_fluorescence", a.reference_paths))}
     rows, preset_rows, curves = [], [], {}
-    for setup, (scene, estimators, n0) in setups.items():
-        if setup == "MCML slab":
+    for setup, (scene, variants, n0, reference) in setups.items():
+        if reference is None:
             ref, ref_se = VDH_R, 5e-6
         else:
-            r = simulate(scene, photons=a.reference_photons, seed=999, threads=a.threads)
+            t0 = time.perf_counter()
+            r = simulate({**scene, "estimator": reference[0]}, photons=reference[1], seed=999, threads=a.threads)
             ref, ref_se = signal(r, setup)
+            print(f"{setup}: reference run ({reference[0]}, {reference[1]:,}) {time.perf_counter() - t0:.0f} s",
+                  flush=True)
         print(f"{setup}: reference {ref:.6g} ± {ref_se:.2g} ({100 * ref_se / ref:.3f}%)", flush=True)
-        for est in estimators:
-            sc = {**copy.deepcopy(scene), "estimator": est}
-            if est == "path_fluorescence" and sc.get("max_fluorescence_events") != 1:
-                continue
+        for est, changes in variants:
+            sc = {**copy.deepcopy(scene), **changes}
             ns, errs, secs = [], [], []
             for k in range(a.steps):
                 n = n0 * 4**k
-                e2, ts = [], []
+                e2, ts, xs = [], [], []
                 for s in range(a.seeds):
                     t0 = time.perf_counter()
                     r = simulate(sc, photons=n, seed=100 + s, threads=a.threads)
                     ts.append(time.perf_counter() - t0)
-                    x, _ = signal(r, setup)
+                    x, se = signal(r, setup)
+                    xs.append((x, se))
                     e2.append(((x - ref) / ref) ** 2)
                 rms = math.sqrt(max(np.mean(e2) - (ref_se / ref) ** 2, 0.0))
+                cover = coverage_fraction(xs, ref)
                 ns.append(n), errs.append(rms), secs.append(float(np.mean(ts)))
-                rows.append((setup, est, n, rms, secs[-1]))
-                print(f"  {est:17s} N {n:>10,}: rms rel. error {100 * rms:.3f}%  {secs[-1]:.2f} s", flush=True)
+                rows.append((setup, est, n, rms, secs[-1], cover))
+                print(f"  {est:26s} N {n:>10,}: rms rel. error {100 * rms:.3f}%  {secs[-1]:.2f} s  "
+                      f"covered {100 * cover:.0f}%", flush=True)
             ok = [i for i, e in enumerate(errs) if e > 0]
             slope = float(np.polyfit(np.log(np.array(ns)[ok]), np.log(np.array(errs)[ok]), 1)[0]) if len(ok) > 1 \
                 else math.nan
@@ -127,10 +151,12 @@ def main() -> None:
                 print(f"  {est:17s} {q}: {r.stopping.photons:,} photons, {dt:.1f} s, reported "
                       f"{100 * r.stopping.relative_error:.2f}%, actual {100 * abs(x - ref) / ref:.2f}%", flush=True)
     _plot(curves, ROOT / "docs" / "performance.png")
-    print("\n| setup | estimator | photons | RMS rel. error | seconds | slope of error vs N |")
-    print("|---|---|---|---|---|---|")
-    for setup, est, n, rms, sec in rows:
-        print(f"| {setup} | {est} | {n:,} | {100 * rms:.3f}% | {sec:.2f} | {curves[(setup, est)][3]:.2f} |")
+    print(f"\n{a.seeds} seeds per row, {a.threads} threads")
+    print("\n| setup | estimator | photons | RMS rel. error | seconds | reported error covered | slope of error vs N |")
+    print("|---|---|---|---|---|---|---|")
+    for setup, est, n, rms, sec, cover in rows:
+        print(f"| {setup} | {est} | {n:,} | {100 * rms:.3f}% | {sec:.2f} | {100 * cover:.0f}% | "
+              f"{curves[(setup, est)][3]:.2f} |")
     print("\n| setup | estimator | preset | photons | seconds | reported error | actual error | stopped |")
     print("|---|---|---|---|---|---|---|---|")
     for setup, est, q, n, dt, rep, act, why in preset_rows:

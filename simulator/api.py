@@ -14,12 +14,14 @@ import numpy as np
 
 from .camera import camera_results
 from .checks import run_checks
+from .estimators.elastic import WeightedTally, run_elastic
 from .estimators.forward import Progress, run_forward
 from .estimators.path_fluorescence import run_path_fluorescence
 from .lower import lower_scene
 from .result import (
     Provenance,
     SimulationResult,
+    Tally,
     detector_spectra,
     fluorophore_tallies,
     ledgers,
@@ -81,7 +83,7 @@ def _warnings_spectra(scene: Scene) -> list[str]:
 
 def _warnings(scene: Scene, tally) -> list[str]:
     out = _warnings_spectra(scene)
-    trunc = int(tally.fates[6])
+    trunc = tally.truncated if isinstance(tally, WeightedTally) else int(tally.fates[6])
     if trunc:
         out.append(
             f"{trunc} of {tally.photons} photons were truncated (more than {scene.max_interactions_per_photon} "
@@ -185,28 +187,40 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
             result.checks = run_checks(scene, result, ki)
             return result
         rule = rule_for(scene)
-        tally = run_forward(ki, photons=rule.cap, seed=scene.seed, chunk_photons=scene.chunk_photons,
-                            threads=n_threads, progress=progress, rule=rule)
+        run = run_elastic if plan.kernel == "weighted_elastic" else run_forward
+        tally = run(ki, photons=rule.cap, seed=scene.seed, chunk_photons=scene.chunk_photons,
+                    threads=n_threads, progress=progress, rule=rule)
     finally:
         numba.set_num_threads(previous)
-    ledger, ledger_se, energy, energy_se = ledgers(tally)
     centres = scene.spectral_grid.centres_nm
+    names = [d.name for d in scene.face_detectors]
+    fluorophores = [f.name for f in scene.medium.fluorophores]
+    if isinstance(tally, WeightedTally):
+        ledger, ledger_se, energy, energy_se = tally.ledgers()
+        spectra = tally.detector_spectra(names, centres, scene.spectral_grid.step_nm, fluorophores)
+        by_fluorophore = tally.fluorophore_tallies(fluorophores)
+        work = tally.work_per_photon()
+    else:
+        ledger, ledger_se, energy, energy_se = ledgers(tally)
+        spectra = detector_spectra(tally, names, centres, scene.spectral_grid.step_nm, fluorophores)
+        by_fluorophore = fluorophore_tallies(tally, fluorophores)
+        work = work_per_photon(tally)
     result = SimulationResult(
         ledger=ledger,
         ledger_stderr=ledger_se,
         energy_ledger=energy,
         energy_ledger_stderr=energy_se,
-        detectors=detector_spectra(tally, [d.name for d in scene.face_detectors], centres,
-                                   scene.spectral_grid.step_nm, [f.name for f in scene.medium.fluorophores]),
-        fluorophores=fluorophore_tallies(tally, [f.name for f in scene.medium.fluorophores]),
-        work=work_per_photon(tally),
+        detectors=spectra,
+        fluorophores=by_fluorophore,
+        work=work,
         warnings=_warnings(scene, tally),
         provenance=_provenance(user_scene, tally.photons, tally.chunks, n_threads),
         elapsed_s=time.perf_counter() - t0,
         stopping=_stopping(rule, tally.stopping, time.perf_counter() - t0),
         plan=plan,
     )
-    result.cameras = camera_results(scene, ki, tally)
+    if isinstance(tally, Tally):
+        result.cameras = camera_results(scene, ki, tally)
     result.checks = run_checks(scene, result, ki)
     return result
 

@@ -80,6 +80,8 @@ class KernelInputs(NamedTuple):
     cam_shape: np.ndarray  # (nc, 3) int64 width, height, spectral bands
     cam_offset: np.ndarray  # (nc,) int64 first cell of each camera in the event code
     cam_band: np.ndarray  # (nc, nb) int64 spectral band of each output bin
+    mu_s: np.ndarray  # (nw,) scattering coefficient, cm^-1 (the parts of mu_t, for the weighted elastic kernel)
+    mu_a: np.ndarray  # (nw,) absorption coefficient, background and fluorophores, cm^-1
 
 
 def emission_distributions(ki: KernelInputs) -> np.ndarray:
@@ -309,4 +311,6 @@ def lower_scene(scene: Scene) -> KernelInputs:
         cam_shape=c(cam_shape, dtype=np.int64),
         cam_offset=c(cam_offset, dtype=np.int64),
         cam_band=c(cam_band, dtype=np.int64),
+        mu_s=c(coef["mu_s"], dtype=np.float64),
+        mu_a=c(parts[1:].sum(axis=0), dtype=np.float64),
     )

@@ -7,9 +7,13 @@ scene is computed, never what it means; each is tested against the full model (t
 Decisions
 ---------
 * **Fluorescence** is modelled when a fluorophore with a non-zero quantum yield absorbs at a source wavelength
-  (and ``max_fluorescence_events`` is not 0). Otherwise the run is elastic: no emission is ever sampled.
-* **Scattering** is modelled where mu_s > 0 at a used wavelength; without it every free path is an exact
-  Beer-Lambert flight to the next surface.
+  (and ``max_fluorescence_events`` is not 0). Otherwise the run is elastic, and (unless the scene has a camera,
+  whose images count photons, or ``shortcuts`` is false) it runs on the weighted elastic kernel
+  (:mod:`simulator.kernels.elastic`): absorption is carried as the packet's weight instead of ending it.
+* **Scattering** is modelled where mu_s > 0 at a used wavelength. Without it, on the weighted elastic kernel,
+  every flight is an exact Beer-Lambert flight to the next surface: the weight transmitted is ``exp(-mu_a L)``,
+  with no sampling of where light is absorbed. (With fluorescence the analog kernel samples the absorption
+  point, which is what decides where emission starts.)
 * **Fresnel work** is done only at interfaces whose indices differ (an index-matched interface transmits
   without a reflectance draw).
 * **Walls** (glass) are traced only where the scene has them.
@@ -46,13 +50,19 @@ class PlanItem(BaseModel):
     """Estimated share of the detected signal carried by what was left out (None when modelled)."""
 
 
+KERNELS = ("analog", "weighted_elastic")
+
+
 class Plan(BaseModel):
     """What the run models (``result.plan``)."""
 
     target_relative_error: float | None
     items: list[PlanItem]
     shortcuts: list[str]
-    """Scene changes the planner made (e.g. ``max_fluorescence_events: 1``)."""
+    """Scene changes the planner made (e.g. ``max_fluorescence_events: 1``) and the kernel it chose."""
+    kernel: str = "analog"
+    """The forward kernel that runs the scene: ``"analog"`` (simulator/kernels/transport.py) or
+    ``"weighted_elastic"`` (simulator/kernels/elastic.py); for estimator ``path_fluorescence``, ``"analog"``."""
 
 
 def _target(scene) -> float | None:
@@ -121,11 +131,27 @@ def plan_scene(scene, ki) -> tuple[Plan, dict]:
                else "no fluorophores")
         items.append(PlanItem(effect="fluorescence", modelled=False, reason=f"elastic run: {why}",
                               left_out_estimate=0.0))
-    used = np.arange(ki.mu_t.shape[0])
-    scattering = bool(np.any(ki.mu_t[used] * cdf[used, 0] > 0))
-    items.append(PlanItem(effect="scattering", modelled=scattering,
-                          reason="mu_s > 0 at used wavelengths" if scattering
-                          else "mu_s = 0: every flight is an exact Beer-Lambert path to the next surface",
+    kernel = "analog"
+    if not fluorescence and scene.estimator == "forward":
+        if not scene.shortcuts:
+            why_not = "shortcuts is false"
+        elif ki.cam_pos.shape[0]:
+            why_not = "the scene has a camera (its images count analog photons)"
+        else:
+            why_not = None
+            kernel = "weighted_elastic"
+            shortcuts.append("weighted elastic kernel (absorption as weight, roulette; nothing fluoresces)")
+        if why_not:
+            items.append(PlanItem(effect="weighted elastic kernel", modelled=False,
+                                  reason=f"analog kernel: {why_not}", left_out_estimate=0.0))
+    scattering = bool(np.any(ki.mu_s > 0))
+    if scattering:
+        reason = "mu_s > 0 at used wavelengths"
+    elif kernel == "weighted_elastic":
+        reason = "mu_s = 0: every flight is an exact Beer-Lambert flight to the next surface (weight exp(-mu_a L))"
+    else:
+        reason = "mu_s = 0: straight flights to the next surface; the analog kernel samples the absorption point"
+    items.append(PlanItem(effect="scattering", modelled=scattering, reason=reason,
                           left_out_estimate=None if scattering else 0.0))
     if ki.has_walls:
         items.append(PlanItem(effect="walls", modelled=True, reason=f"glass of index {ki.n_wall:g}"))
@@ -151,7 +177,7 @@ def plan_scene(scene, ki) -> tuple[Plan, dict]:
             items.append(PlanItem(effect="reabsorption cascades", modelled=False,
                                   reason="max_fluorescence_events is 1 (the scene's choice)",
                                   left_out_estimate=share))
-        elif scene.max_fluorescence_events is None and target is not None and \
+        elif scene.shortcuts and scene.max_fluorescence_events is None and target is not None and \
                 share < CASCADE_FRACTION_OF_TARGET * target:
             changes["max_fluorescence_events"] = 1
             shortcuts.append("max_fluorescence_events: 1 (reabsorption cascades negligible)")
@@ -165,5 +191,7 @@ def plan_scene(scene, ki) -> tuple[Plan, dict]:
                        if target is not None else " (no target error: everything is modelled)"))
             if scene.max_fluorescence_events is not None:
                 reason = f"max_fluorescence_events is {scene.max_fluorescence_events} (the scene's choice); " + reason
+            elif not scene.shortcuts:
+                reason = "shortcuts is false; " + reason
             items.append(PlanItem(effect="reabsorption cascades", modelled=True, reason=reason))
-    return Plan(target_relative_error=target, items=items, shortcuts=shortcuts), changes
+    return Plan(target_relative_error=target, items=items, shortcuts=shortcuts, kernel=kernel), changes

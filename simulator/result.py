@@ -24,7 +24,8 @@ from .kernels import transport as tk
 from .kernels.camera import add_camera_events
 
 LEDGER_KEYS = ("R_specular", "R_diffuse", "T_unscattered", "T_diffuse", "escaped_other", "absorbed", "truncated")
-"""Photon fates in kernel order; with ``roulette`` (always 0: the forward estimator is analog) they sum to 1."""
+"""Photon fates in kernel order; with ``roulette`` (0 on the analog kernel; measured, zero in expectation, on the
+weighted elastic kernel, simulator/kernels/elastic.py) they sum to 1."""
 
 
 class DetectorSpectrum(BaseModel):

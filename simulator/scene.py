@@ -535,6 +535,10 @@ class Scene(StrictModel):
     quantity: ledgers, elastic and fluorescent light); ``"path_fluorescence"`` (Abdellah et al. 2017) estimates the
     detected single-event fluorescence with detector-side paths and a light-side complement (it needs
     ``max_fluorescence_events: 1``, and a detector aperture on a slab)."""
+    shortcuts: bool = True
+    """Let the planner (simulator/planner.py) compute the scene more cheaply where that changes nothing but the
+    noise: the weighted elastic kernel when nothing fluoresces, one fluorescence event when cascades are negligible
+    at the target error. ``false`` runs the full analog model (what the shortcuts are tested against)."""
     records_used: list[dict[str, Any]] = []
     """Database records behind the scene's spectra (filled in by :mod:`simulator.resolve`)."""
 

@@ -275,7 +275,7 @@ def test_slab_whole_face_detectors_equal_ledger(name):
                            {"name": "bottom_small", "face": "bottom", "aperture_radius_cm": 0.1,
                             "acceptance_half_angle_deg": 20.0}],
              "spectral_grid": {"start_nm": 400.0, "stop_nm": 700.0, "step_nm": 5.0},
-             "photons": n, "seed": 4}
+             "photons": n, "seed": 4, "shortcuts": False}  # the analog kernel: integer counts
     r = simulate(scene)
     led = {k: round(v * n) for k, v in r.ledger.items()}
     top = round(r.detectors["top"].total * n)
@@ -288,6 +288,31 @@ def test_slab_whole_face_detectors_equal_ledger(name):
     assert np.all(_counts(r.detectors["bottom_small"], n) <= _counts(r.detectors["bottom"], n))
     fl = round((r.detectors["top"].fluorescence_total + r.detectors["bottom"].fluorescence_total) * n)
     assert fl == led["fluorescence_escaped"]
+
+
+def test_slab_whole_face_detectors_equal_ledger_weighted_kernel():
+    """The same identities on the weighted elastic kernel (simulator/kernels/elastic.py), where every packet adds its
+    weight: whole faces equal the ledger's escapes to rounding, and the ledger closes with the roulette entry."""
+    n = 20_000
+    scene = {**SLAB_IDENTITY_SCENES["scattering_slab"],
+             "source": {"kind": "beam", "radius_cm": 0.05, "wavelength_nm": 450.0, "direction": [0.2, 0.0, 1.0]},
+             "detectors": [{"name": "top", "face": "top"}, {"name": "bottom", "face": "bottom"},
+                           {"name": "bottom_huge_aperture", "face": "bottom", "aperture_radius_cm": 1e6},
+                           {"name": "bottom_small", "face": "bottom", "aperture_radius_cm": 0.1,
+                            "acceptance_half_angle_deg": 20.0}],
+             "spectral_grid": {"start_nm": 400.0, "stop_nm": 700.0, "step_nm": 5.0}, "photons": n, "seed": 4}
+    r = simulate(scene)
+    assert r.plan.kernel == "weighted_elastic"
+    led = r.ledger
+    top, bottom = r.detectors["top"].total, r.detectors["bottom"].total
+    assert top == pytest.approx(led["R_specular"] + led["R_diffuse"], rel=1e-12)
+    assert bottom == pytest.approx(led["T_unscattered"] + led["T_diffuse"], rel=1e-12)
+    assert led["escaped_other"] == 0.0
+    assert top + bottom + led["absorbed"] + led["truncated"] + led["roulette"] == pytest.approx(1.0, abs=1e-12)
+    assert r.detectors["bottom_huge_aperture"].model_dump() == r.detectors["bottom"].model_dump()
+    small = np.asarray(r.detectors["bottom_small"].photons_per_nm)
+    assert np.all(small <= np.asarray(r.detectors["bottom"].photons_per_nm) * (1 + 1e-12))
+    assert 0 < small.sum() < np.sum(r.detectors["bottom"].photons_per_nm)
 
 
 def test_clear_slab_multiple_reflections_in_narrow_detectors():

@@ -49,10 +49,14 @@ def _run_checked(scene: dict):
     assert abs(photon - 1.0) <= 1e-12, r.ledger
     assert abs(energy - 1.0) <= 1e-9, r.energy_ledger
     for k, v in r.ledger.items():
+        if k == "roulette":  # weight removed less weight added by Russian roulette: zero in expectation
+            assert abs(v) <= 4 * r.ledger_stderr[k] + 1e-15, (v, r.ledger_stderr[k])
+            assert abs(r.energy_ledger[k]) <= 4 * r.energy_ledger_stderr[k] + 1e-15
+            continue
         assert 0.0 <= v <= 1.0, (k, v)
         assert r.ledger_stderr[k] >= 0.0
     for k, v in r.energy_ledger.items():
-        assert v >= -1e-12, (k, v)
+        assert v >= -1e-12 or k == "roulette", (k, v)
     for name, d in r.detectors.items():
         assert d.total <= 1.0 and d.fluorescence_total <= d.total + 1e-15, name
         assert all(x >= 0 for x in d.photons_per_nm), name
@@ -174,7 +178,8 @@ def test_quantum_yield_extremes_with_unlimited_cascades(qy):
         assert r.fluorophores["dye"].emitted == 0.0
         assert r.ledger["absorbed"] == pytest.approx(1.0 - r.ledger["R_specular"] - r.ledger["R_diffuse"]
                                                      - r.ledger["T_unscattered"] - r.ledger["T_diffuse"]
-                                                     - r.ledger["escaped_other"], abs=1e-12)
+                                                     - r.ledger["escaped_other"] - r.ledger["roulette"]
+                                                     - r.ledger["truncated"], abs=1e-12)
     else:
         # QY = 1 and no background absorption: nothing is ever absorbed for good
         assert r.ledger["absorbed"] == 0.0

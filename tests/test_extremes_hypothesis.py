@@ -374,12 +374,17 @@ def check_result(scene: dict, r) -> None:
         energy = sum(v for k, v in r.energy_ledger.items() if k != "fluorescence_escaped")
         assert abs(photon - 1.0) <= LEDGER_TOLERANCE, r.ledger
         assert abs(energy - 1.0) <= LEDGER_TOLERANCE, r.energy_ledger
-        assert all(0.0 <= v <= 1.0 for v in r.ledger.values()), r.ledger
+        assert all(0.0 <= v <= 1.0 for k, v in r.ledger.items() if k != "roulette"), r.ledger
         assert all(v >= 0.0 for v in r.ledger_stderr.values()), r.ledger_stderr
+        # Russian roulette (weighted elastic kernel only) removes and adds weight: zero in expectation
+        assert abs(r.ledger["roulette"]) <= N_SIGMA * r.ledger_stderr["roulette"] + 1e-15, r.ledger
+        if r.plan.kernel == "analog":
+            assert r.ledger["roulette"] == 0.0
         # every energy share but the Stokes loss is >= 0; the Stokes loss is negative where emission is bluer than
         # the light absorbed (anti-Stokes: an emission spectrum overlapping the excitation, or a line source above
         # its bin's centre, the wavelength that fluorescence in that bin is given)
-        assert all(v >= -1e-12 for k, v in r.energy_ledger.items() if k != "stokes_loss"), r.energy_ledger
+        assert all(v >= -1e-12 for k, v in r.energy_ledger.items() if k not in ("stokes_loss", "roulette")), \
+            r.energy_ledger
         # work per photon: the interaction cap holds (the photon over it is truncated at cap + 1)
         assert r.work["interactions_per_photon"] <= scene["max_interactions_per_photon"] + 1, r.work
         if r.ledger["truncated"] > 0:
@@ -395,8 +400,11 @@ def check_result(scene: dict, r) -> None:
 
 
 def transmitted(r, photons: int) -> tuple[float, float]:
-    """Transmitted fraction T (unscattered + diffuse) and its binomial standard error."""
+    """Transmitted fraction T (unscattered + diffuse) and its standard error: binomial on the analog kernel; on the
+    weighted elastic kernel the sum of the two parts' errors (a bound for any correlation)."""
     t = r.ledger["T_unscattered"] + r.ledger["T_diffuse"]
+    if r.plan.kernel != "analog":
+        return t, r.ledger_stderr["T_unscattered"] + r.ledger_stderr["T_diffuse"]
     return t, math.sqrt(max(t * (1.0 - t), 0.0) / max(photons - 1, 1))
 
 

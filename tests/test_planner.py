@@ -37,7 +37,11 @@ def test_plan_by_scene_kind():
     assert "reabsorption cascades" not in it
     it = items(CUVETTE)
     assert it["fluorescence"].modelled and it["walls"].modelled
-    assert not it["scattering"].modelled and "Beer-Lambert" in it["scattering"].reason
+    assert not it["scattering"].modelled and "samples the absorption point" in it["scattering"].reason
+    clear = copy.deepcopy(CUVETTE)
+    clear["medium"] = {"absorption_per_cm": 2.0}
+    clear_items = items(clear)
+    assert "exact Beer-Lambert" in clear_items["scattering"].reason and not clear_items["fluorescence"].modelled
     assert it["Fresnel reflection and refraction"].modelled
     assert it["reabsorption cascades"].modelled and "no target error" in it["reabsorption cascades"].reason
     off = copy.deepcopy(CUVETTE)

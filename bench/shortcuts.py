@@ -1,0 +1,114 @@
+"""Benchmark: the planner's shortcuts against the full model, as time to a 1% relative error.
+
+For each scene the full model (``shortcuts: false``: the analog kernel, every fluorescence event) and the planned
+run are timed at the same photon count, alternately, ``--reps`` times each (the fastest run counts: this machine is
+shared); the time to 1% is ``t x (e / 0.01)^2`` from the run's time ``t`` and the relative error ``e`` of its
+worst signal (band totals of every detector, or their fluorescence). Prints a markdown table.
+
+    python bench/shortcuts.py [--photons 200000] [--reps 3] [--threads 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("FLUOROSIM_DATABASE_URL", "sqlite:////tmp/fluorosim_bench_shortcuts.db")
+
+from simulator import simulate, warmup  # noqa: E402
+
+POINT = {"spectral_grid": {"start_nm": 500, "stop_nm": 500, "step_nm": 1}, "chunk_photons": 8192}
+CUVETTE = {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 1.0], "wall_thickness_cm": 0.1, "n_wall": 1.5,
+           "n_medium": 1.33}
+DYE = {"name": "dye", "concentration_M": 1e-6, "quantum_yield": 0.6,
+       "extinction": {"wavelength_nm": [400.0, 488.0, 520.0, 560.0], "per_M_per_cm": [1e4, 5.6e4, 1e4, 0.0]},
+       "emission": {"wavelength_nm": [490.0, 510.0, 600.0], "relative": [0.0, 1.0, 0.0]}}
+
+CASES = [
+    ("MCML slab (elastic, tau 2, albedo 0.9)", "total", {
+        **POINT, "geometry": {"kind": "slab", "thickness_cm": 0.02, "n_medium": 1.0},
+        "medium": {"absorption_per_cm": 10.0, "scattering_per_cm": 90.0, "anisotropy": 0.75},
+        "source": {"kind": "pencil", "wavelength_nm": 500.0},
+        "detectors": [{"name": "R", "face": "top"}, {"name": "T", "face": "bottom"}]}),
+    ("turbid glass cuvette, no dye (mu_s 50, albedo 0.999)", "total", {
+        **POINT, "geometry": CUVETTE,
+        "medium": {"absorption_per_cm": 0.05, "scattering_per_cm": 50.0, "anisotropy": 0.8},
+        "source": {"kind": "pencil", "wavelength_nm": 500.0},
+        "detectors": [{"name": "side", "face": "+y", "aperture_radius_cm": 0.3},
+                      {"name": "through", "face": "+x"}]}),
+    ("absorbing slab (tau 20, albedo 0.5)", "total", {
+        **POINT, "geometry": {"kind": "slab", "thickness_cm": 1.0, "n_medium": 1.4},
+        "medium": {"absorption_per_cm": 10.0, "scattering_per_cm": 10.0, "anisotropy": 0.0},
+        "source": {"kind": "pencil", "wavelength_nm": 500.0}, "detectors": [{"name": "R", "face": "top"}]}),
+    ("clear glass cuvette, A = 1 (Beer-Lambert)", "total", {
+        **POINT, "geometry": CUVETTE, "medium": {"absorption_per_cm": 2.302585},
+        "source": {"kind": "beam", "radius_cm": 0.1, "wavelength_nm": 500.0},
+        "detectors": [{"name": "through", "face": "+x"}]}),
+    ("clear glass cuvette, A = 5 (Beer-Lambert)", "total", {
+        **POINT, "geometry": CUVETTE, "medium": {"absorption_per_cm": 11.51293},
+        "source": {"kind": "beam", "radius_cm": 0.1, "wavelength_nm": 500.0},
+        "detectors": [{"name": "through", "face": "+x"}]}),
+    ("dilute dye cuvette, 1e-6 M, 1% target (cascade shortcut)", "fluorescence", {
+        "geometry": CUVETTE, "medium": {"scattering_per_cm": 20.0, "anisotropy": 0.7, "fluorophores": [DYE]},
+        "source": {"kind": "pencil", "wavelength_nm": 488.0},
+        "detectors": [{"name": "side", "face": "+y"}, {"name": "front", "face": "-x"}],
+        "spectral_grid": {"start_nm": 480, "stop_nm": 600, "step_nm": 5}, "chunk_photons": 8192,
+        "target_relative_error": 0.01}),
+]
+
+
+def worst_error(result, signal: str) -> float:
+    errs = []
+    for d in result.detectors.values():
+        value, se = (d.total, d.total_stderr) if signal == "total" else (d.fluorescence_total,
+                                                                          d.fluorescence_total_stderr)
+        errs.append(se / value if value > 0 else float("inf"))
+    return max(errs)
+
+
+def measure(scene: dict, photons: int, threads: int, seed: int):
+    t0 = time.perf_counter()
+    r = simulate({**scene, "photons": photons}, seed=seed, threads=threads)
+    return time.perf_counter() - t0, r
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--photons", type=int, default=200_000)
+    ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    warmup()
+    rows = []
+    for name, signal, scene in CASES:
+        adaptive = "target_relative_error" in scene
+        fixed = {k: v for k, v in scene.items() if k != "target_relative_error"}
+        best = {}
+        for rep in range(args.reps):
+            # the cascade shortcut needs the target error (the planned run then stops at it, capped at --photons)
+            for label, sc in (("full", {**fixed, "shortcuts": False}), ("planned", scene if adaptive else fixed)):
+                t, r = measure(sc, args.photons, args.threads, seed=100 + rep)
+                err = worst_error(r, signal)
+                if label not in best or t < best[label][0]:
+                    best[label] = (t, err, r)
+        (tf, ef, rf), (tp, ep, rp) = best["full"], best["planned"]
+        to_full = tf * (ef / 0.01) ** 2 if ef > 0 else 0.0
+        to_planned = tp * (ep / 0.01) ** 2 if ep > 0 else 0.0
+        photons_f = rf.provenance.photons
+        photons_p = rp.provenance.photons
+        rows.append((name, rp.plan.kernel + (" + " + "; ".join(s.split(" (")[0] for s in rp.plan.shortcuts
+                                                                  if "kernel" not in s) if rp.plan.shortcuts else ""),
+                     photons_f / tf, ef, photons_p / tp, ep, to_full, to_planned))
+    print(f"photons per run {args.photons}, best of {args.reps}, {args.threads} threads\n")
+    print("| scene | planned run | full: photons/s | full: rel. error | planned: photons/s | planned: rel. error "
+          "| full: s to 1% | planned: s to 1% | gain |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, plan, rf_, ef, rp_, ep, tf, tp in rows:
+        gain = tf / tp if tp > 0 else float("inf")
+        print(f"| {name} | {plan} | {rf_:.3g} | {ef:.3g} | {rp_:.3g} | {ep:.3g} | {tf:.3g} | {tp:.3g} | "
+              f"{gain:.3g}x |")
+
+
+if __name__ == "__main__":
+    main()

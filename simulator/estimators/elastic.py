@@ -1,0 +1,174 @@
+"""The weighted elastic estimator: drives :func:`simulator.kernels.elastic.run_elastic_chunks` for scenes in which
+nothing fluoresces, and turns its per-packet sums into ledgers and detector spectra with standard errors.
+
+Each packet adds one number to each ledger entry and to at most one bin of each detector, so a fraction is the mean
+of ``N`` independent per-packet values, with standard error ``sqrt((S2/N - (S/N)^2) / (N - 1))`` from the sum ``S``
+and the sum of squares ``S2``. Energy fractions are ratios of sums with the delta-method error, as for the analog
+estimator (:mod:`simulator.result`). The photon and energy ledgers gain a measured ``roulette`` entry (weight
+removed by Russian roulette less the weight it added; zero in expectation), with which they close exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+from ..kernels import elastic as ek
+from ..lower import KernelInputs
+from ..result import LEDGER_KEYS, DetectorSpectrum, FluorophoreTally
+from ..seeding import chunk_states
+from ..stopping import StoppingRule
+from .driver import run_batches
+from .forward import MAX_BATCH_BYTES, Progress
+
+
+def _stderr(s: np.ndarray, s2: np.ndarray, n: int) -> np.ndarray:
+    """Standard error of the mean of ``n`` per-packet values with sum ``s`` and sum of squares ``s2``."""
+    m = np.asarray(s, dtype=float) / n
+    return np.sqrt(np.maximum(np.asarray(s2, dtype=float) / n - m * m, 0.0) / max(n - 1, 1))
+
+
+@dataclass
+class WeightedTally:
+    """Per-packet sums of the weighted elastic kernel, accumulated chunk by chunk in chunk order."""
+
+    n_detectors: int
+    n_bins: int
+    n_fluorophores: int
+    photons: int = 0
+    chunks: int = 0
+    entries: np.ndarray = field(init=False)
+    entries_sq: np.ndarray = field(init=False)
+    energy: np.ndarray = field(init=False)
+    energy_sq: np.ndarray = field(init=False)
+    energy_xy: np.ndarray = field(init=False)
+    launched: np.ndarray = field(init=False)
+    det_w: np.ndarray = field(init=False)
+    det_w2: np.ndarray = field(init=False)
+    fl_w: np.ndarray = field(init=False)
+    fl_w2: np.ndarray = field(init=False)
+    work: np.ndarray = field(init=False)
+    stopping: dict | None = None
+
+    def __post_init__(self) -> None:
+        nd, nb, nf = self.n_detectors, self.n_bins, self.n_fluorophores
+        self.entries, self.entries_sq = np.zeros(ek.N_ENTRIES), np.zeros(ek.N_ENTRIES)
+        self.energy, self.energy_sq, self.energy_xy = (np.zeros(ek.N_ENTRIES) for _ in range(3))
+        self.launched = np.zeros(2)
+        self.det_w, self.det_w2 = np.zeros((nd, nb)), np.zeros((nd, nb))
+        self.fl_w, self.fl_w2 = np.zeros(nf), np.zeros(nf)
+        self.work = np.zeros(ek.N_WORK, dtype=np.int64)
+
+    def add_chunks(self, raw: tuple, n_photons: np.ndarray) -> None:
+        """Add the per-chunk output of the kernel, one chunk at a time in chunk order (float sums: the rounding
+        then does not depend on how chunks were batched)."""
+        names = ("entries", "entries_sq", "energy", "energy_sq", "energy_xy", "launched", "det_w", "det_w2", "fl_w",
+                 "fl_w2")
+        for c in range(raw[0].shape[0]):
+            for name, part in zip(names, raw[:10]):
+                getattr(self, name).__iadd__(part[c])
+        self.work += raw[10].sum(axis=0)
+        self.photons += int(np.sum(n_photons))
+        self.chunks += int(raw[0].shape[0])
+
+    @property
+    def truncated(self) -> int:
+        """Packets ended as truncated (work bounds)."""
+        return int(self.work[ek.W_TRUNCATED])
+
+    def detector_estimates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Detected photons per launched photon per bin, their standard errors, and the band totals with theirs
+        (a packet reaches at most one bin of a detector, so the squares of its band total are those of its bin)."""
+        n = self.photons
+        return (self.det_w / n, _stderr(self.det_w, self.det_w2, n), self.det_w.sum(axis=1) / n,
+                _stderr(self.det_w.sum(axis=1), self.det_w2.sum(axis=1), n))
+
+    def ledgers(self) -> tuple[dict, dict, dict, dict]:
+        """Photon and energy ledgers with standard errors (the analog estimator's keys, roulette measured)."""
+        n = self.photons
+        keys = (*LEDGER_KEYS, "roulette")
+        frac = self.entries / n
+        err = _stderr(self.entries, self.entries_sq, n)
+        ledger = {k: float(frac[i]) for i, k in enumerate(keys)}
+        ledger_se = {k: float(err[i]) for i, k in enumerate(keys)}
+        ledger["fluorescence_escaped"], ledger_se["fluorescence_escaped"] = 0.0, 0.0
+        sy, syy = self.launched
+        ratio = self.energy / sy
+        resid = np.maximum(self.energy_sq - 2.0 * ratio * self.energy_xy + ratio * ratio * syy, 0.0)
+        eerr = np.sqrt(resid * n / max(n - 1, 1)) / sy
+        energy = {k: float(ratio[i]) for i, k in enumerate(keys)}
+        energy_se = {k: float(eerr[i]) for i, k in enumerate(keys)}
+        for k in ("stokes_loss", "fluorescence_escaped"):
+            energy[k], energy_se[k] = 0.0, 0.0
+        return ledger, ledger_se, energy, energy_se
+
+    def detector_spectra(self, names: list[str], centres_nm: np.ndarray, step_nm: float,
+                         fluorophores: list[str] = ()) -> dict:
+        """Per-detector spectra in photons per nm per launched photon (no fluorescence in an elastic scene: the
+        fluorescence fields are zeros, split by fluorophore as the analog estimator's are)."""
+        mean, se, total, total_se = self.detector_estimates()
+        zeros = [0.0] * self.n_bins
+        split = {fl: zeros for fl in fluorophores} if len(fluorophores) > 1 else {}
+        return {name: DetectorSpectrum(
+            wavelength_nm=[float(x) for x in centres_nm], photons_per_nm=(mean[k] / step_nm).tolist(),
+            photons_per_nm_stderr=(se[k] / step_nm).tolist(), fluorescence_photons_per_nm=zeros,
+            fluorescence_photons_per_nm_stderr=zeros, total=float(total[k]), total_stderr=float(total_se[k]),
+            fluorescence_total=0.0, fluorescence_total_stderr=0.0, fluorescence_by_fluorophore=split)
+            for k, name in enumerate(names)}
+
+    def fluorophore_tallies(self, names: list[str]) -> dict:
+        """Absorbed photons per launched photon by each (non-emitting) fluorophore; emitted is 0."""
+        n = self.photons
+        se = _stderr(self.fl_w, self.fl_w2, n)
+        return {name: FluorophoreTally(absorbed=float(self.fl_w[i] / n), absorbed_stderr=float(se[i]),
+                                       emitted=0.0, emitted_stderr=0.0) for i, name in enumerate(names)}
+
+    def work_per_photon(self) -> dict[str, float]:
+        """Mean scatterings, interface events and roulette ends per launched packet."""
+        n = self.photons
+        return {"interactions_per_photon": float(self.work[ek.W_SCATTERINGS] / n),
+                "scatterings_per_photon": float(self.work[ek.W_SCATTERINGS] / n),
+                "interface_events_per_photon": float(self.work[ek.W_INTERFACES] / n),
+                "roulette_ends_per_photon": float(self.work[ek.W_ROULETTE_KILLS] / n)}
+
+
+def elastic_error(tally: WeightedTally, rule: StoppingRule | None) -> float:
+    """Relative error of the stopping rule's signal (elastic: the fluorescence signal is zero)."""
+    if rule is None or tally.photons == 0 or tally.n_detectors == 0:
+        return math.nan
+    if rule.fluorescence:
+        return math.inf
+    mean, se, total, total_se = tally.detector_estimates()
+    return rule.error(mean, se, total, total_se)
+
+
+def run_elastic(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int, threads: int = 1,
+                batch_chunks: int | None = None, progress: Progress | None = None,
+                rule: StoppingRule | None = None) -> WeightedTally:
+    """Trace ``photons`` weighted packets of the lowered, non-fluorescing scene ``ki`` (fewer under an adaptive
+    ``rule``) and return the summed tallies; arguments as :func:`simulator.estimators.forward.run_forward`.
+
+    Chunk ``c`` has the same seed as in the analog estimator, but draws its numbers differently: the two
+    estimators' results agree within their errors, not bit for bit.
+    """
+    tally = WeightedTally(n_detectors=ki.det_face.shape[0], n_bins=ki.source_cdf.shape[0],
+                          n_fluorophores=ki.quantum_yield.shape[0])
+    bytes_per_chunk = 16 * max(1, ki.det_face.shape[0]) * ki.source_cdf.shape[0] + 1024
+    max_batch = max(threads, min(64 * threads, MAX_BATCH_BYTES // bytes_per_chunk))
+
+    def run_batch(first: int, n: np.ndarray) -> None:
+        states = chunk_states(seed, first, n.size)
+        with numba.parallel_chunksize(1):
+            raw = ek.run_elastic_chunks(ki, states, np.ascontiguousarray(n))
+        tally.add_chunks(raw, n)
+
+    tally.stopping = run_batches(photons=photons, chunk_photons=chunk_photons, threads=threads,
+                                 max_batch=max_batch, run_batch=run_batch,
+                                 error=lambda: elastic_error(tally, rule), rule=rule,
+                                 batch_chunks=batch_chunks, progress=progress)
+    return tally
+
+
