@@ -27,6 +27,7 @@ from .result import (
     work_per_photon,
 )
 from .planner import plan_scene
+from .runners import LocalRunner, Runner, resolve_runner
 from .scene import Scene
 from .stopping import Stopping, rule_for
 
@@ -91,7 +92,7 @@ def _warnings(scene: Scene, tally) -> list[str]:
     return out
 
 
-def _provenance(scene: Scene, photons: int, chunks: int, threads: int) -> Provenance:
+def _provenance(scene: Scene, photons: int, chunks: int, threads: int, runner: str = "local") -> Provenance:
     return Provenance(
         seed=scene.seed,
         photons=photons,
@@ -103,6 +104,7 @@ def _provenance(scene: Scene, photons: int, chunks: int, threads: int) -> Proven
         numpy_version=np.__version__,
         scene_sha256=scene_sha256(scene),
         threads=threads,
+        runner=runner,
         records=scene.records_used,
     )
 
@@ -117,11 +119,12 @@ def _stopping(rule, record: dict, elapsed_s: float) -> Stopping:
                     time_budget_s=rule.time_budget_s, **record)
 
 
-def _simulate_path(scene: Scene, ki, n_threads: int, progress: Progress | None, t0: float) -> SimulationResult:
+def _simulate_path(scene: Scene, ki, n_threads: int, progress: Progress | None, t0: float,
+                   runner: Runner, runner_name: str) -> SimulationResult:
     rule = rule_for(scene)
     tally = run_path_fluorescence(scene, ki, photons=rule.cap, seed=scene.seed,
                                   chunk_photons=scene.chunk_photons, threads=n_threads, progress=progress,
-                                  rule=rule)
+                                  rule=rule, runner=runner)
     mean, var, total_var = tally.mean_and_variance()
     paths = tally.adjoint_paths * ki.det_face.shape[0] + tally.light_paths
     return SimulationResult(
@@ -133,14 +136,14 @@ def _simulate_path(scene: Scene, ki, n_threads: int, progress: Progress | None, 
               "light_side_paths": float(tally.light_paths),
               "collisions_per_path": float(tally.work.sum() / max(paths, 1))},
         warnings=[*_warnings_spectra(scene), PATH_NOTE],
-        provenance=_provenance(scene, paths, tally.chunks, n_threads),
+        provenance=_provenance(scene, paths, tally.chunks, n_threads, runner_name),
         elapsed_s=time.perf_counter() - t0,
         stopping=_stopping(rule, tally.stopping, time.perf_counter() - t0),
     )
 
 
 def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, seed: int | None = None,
-             threads: int | None = None, progress: Progress | None = None) -> SimulationResult:
+             threads: int | None = None, progress: Progress | None = None, runner: Any = None) -> SimulationResult:
     """Simulate a scene with its estimator (``scene.estimator``: forward photon tracing by default).
 
     Parameters
@@ -150,9 +153,13 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
     photons, seed : int, optional
         Override the scene's ``photons`` and ``seed`` (the provenance records the values used).
     threads : int, optional
-        Numba threads (default: all). The result is bit-identical for any value.
+        Numba threads (default: all) of the local runner. The result is bit-identical for any value.
     progress : callable, optional
-        ``progress(photons_done, photons_total)``.
+        ``progress(photons_done, photons_total)`` after every batch of chunks; it may raise to stop the run.
+    runner : "local", distributed.Client, str or Runner, optional
+        Where the chunks run (:mod:`simulator.runners`): this process (default), or a Dask cluster given by a
+        client or a scheduler address (``"tcp://HOST:PORT"``; needs ``pip install 'fluorosim[dask]'``). The result
+        is bit-identical for a seed either way; ``provenance.runner`` records which ran it.
 
     Returns
     -------
@@ -176,19 +183,25 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
         ki = lower_scene(scene)
     previous = numba.get_num_threads()
     n_threads = previous if threads is None else int(threads)
+    run_on, owned = resolve_runner(runner, n_threads)
     numba.set_num_threads(n_threads)
     try:
+        runner_name = run_on.name
+        if not isinstance(run_on, LocalRunner):
+            n_threads = run_on.threads  # batches are sized by the threads of the whole cluster
         if scene.estimator == "path_fluorescence":
-            result = _simulate_path(scene, ki, n_threads, progress, t0)
+            result = _simulate_path(scene, ki, n_threads, progress, t0, run_on, runner_name)
             result.provenance.scene_sha256 = scene_sha256(user_scene)
             result.plan = plan
             result.checks = run_checks(scene, result, ki)
             return result
         rule = rule_for(scene)
         tally = run_forward(ki, photons=rule.cap, seed=scene.seed, chunk_photons=scene.chunk_photons,
-                            threads=n_threads, progress=progress, rule=rule)
+                            threads=n_threads, progress=progress, rule=rule, runner=run_on)
     finally:
         numba.set_num_threads(previous)
+        if owned:
+            run_on.close()
     ledger, ledger_se, energy, energy_se = ledgers(tally)
     centres = scene.spectral_grid.centres_nm
     result = SimulationResult(
@@ -201,7 +214,7 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
         fluorophores=fluorophore_tallies(tally, [f.name for f in scene.medium.fluorophores]),
         work=work_per_photon(tally),
         warnings=_warnings(scene, tally),
-        provenance=_provenance(user_scene, tally.photons, tally.chunks, n_threads),
+        provenance=_provenance(user_scene, tally.photons, tally.chunks, n_threads, runner_name),
         elapsed_s=time.perf_counter() - t0,
         stopping=_stopping(rule, tally.stopping, time.perf_counter() - t0),
         plan=plan,

@@ -72,6 +72,8 @@ class Provenance(BaseModel):
     numpy_version: str
     scene_sha256: str
     threads: int
+    runner: str = "local"
+    """Where the chunks ran: ``"local"`` or ``"dask:ADDRESS (N workers, T threads)"`` (:mod:`simulator.runners`)."""
     records: list[dict] = []
     """Spectra-database records (id, version, role, variant, measured range, licence) the scene used."""
 

@@ -9,12 +9,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-import numba
 import numpy as np
 
 from ..kernels.transport import run_chunks
 from ..lower import KernelInputs
 from ..result import Tally, binomial_stderr
+from ..runners import PER_CHUNK, LocalRunner, Runner
 from ..seeding import chunk_states
 from ..stopping import StoppingRule
 from .driver import BATCH_SECONDS, run_batches
@@ -41,7 +41,7 @@ def forward_error(tally: Tally, rule: StoppingRule | None) -> float:
 
 def run_forward(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int, threads: int = 1,
                 batch_chunks: int | None = None, progress: Progress | None = None,
-                rule: StoppingRule | None = None) -> Tally:
+                rule: StoppingRule | None = None, runner: Runner | None = None) -> Tally:
     """Trace ``photons`` photons of the lowered scene ``ki`` (or fewer: see ``rule``) and return the summed tallies.
 
     Parameters
@@ -60,6 +60,8 @@ def run_forward(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int
         ``progress(done, total)`` after each batch.
     rule : StoppingRule, optional
         Adaptive stopping (:mod:`simulator.stopping`); the record is left in ``tally.stopping``.
+    runner : Runner, optional
+        Where the chunks run (:mod:`simulator.runners`; default this process's ``threads``).
     """
     cells = int(sum(int(np.prod(s)) for s in ki.cam_shape))
     tally = Tally(n_detectors=ki.det_face.shape[0], n_bins=ki.source_cdf.shape[0],
@@ -68,11 +70,12 @@ def run_forward(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int
                        + 8 * chunk_photons * ki.cam_pos.shape[0])
     max_batch = max(threads, min(64 * threads, MAX_BATCH_BYTES // bytes_per_chunk))
 
+    kernel = (runner or LocalRunner(threads)).bind(run_chunks, ki, PER_CHUNK, PER_CHUNK)
+
     def run_batch(first: int, n: np.ndarray) -> None:
         states = chunk_states(seed, first, n.size)
-        with numba.parallel_chunksize(1):  # threads take chunks as they finish (chunk costs vary widely)
-            raw = run_chunks(ki, states, np.ascontiguousarray(n))
-        tally.add_chunks(raw, n)
+        for part, raw in kernel.map(states, np.ascontiguousarray(n)):  # in chunk order
+            tally.add_chunks(raw, n[part])
 
     tally.stopping = run_batches(photons=photons, chunk_photons=chunk_photons, threads=threads,
                                  max_batch=max_batch, run_batch=run_batch,

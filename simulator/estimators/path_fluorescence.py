@@ -18,11 +18,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
 from ..kernels.path_fluorescence import run_path_chunks
 from ..lower import KernelInputs, emission_distributions, source_indices
+from ..runners import PER_CHUNK, LocalRunner, Runner
 from ..seeding import chunk_states
 from ..stopping import StoppingRule
 from .driver import run_batches
@@ -156,15 +156,18 @@ def path_error(tally: PathTally, rule: StoppingRule | None) -> float:
 
 def run_path_fluorescence(scene, ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int,
                           threads: int = 1, progress: Progress | None = None,
-                          rule: StoppingRule | None = None) -> PathTally:
+                          rule: StoppingRule | None = None, runner: Runner | None = None) -> PathTally:
     """Run ``photons`` paths (both families, see the module docstring; fewer under an adaptive ``rule``) and
-    return the summed tallies (the stopping record in ``tally.stopping``)."""
+    return the summed tallies (the stopping record in ``tally.stopping``); the chunks run on ``runner``
+    (:mod:`simulator.runners`; default this process's ``threads``)."""
     nd, nb = ki.det_face.shape[0], ki.source_cdf.shape[0]
     pdf, cdf = emission_sampling(ki)
     etendue = etendue_factors(scene, ki)
     tube = tube_radii_cm(ki)
     detector_side = scatters_at_source(ki) and nd > 0
     tally = PathTally(n_detectors=nd, n_bins=nb)
+    kernel = (runner or LocalRunner(threads)).bind(run_path_chunks, ki, PER_CHUNK, PER_CHUNK, PER_CHUNK, pdf, cdf,
+                                                   etendue, tube)
 
     def run_batch(first: int, n: np.ndarray) -> None:
         if detector_side:
@@ -174,10 +177,8 @@ def run_path_fluorescence(scene, ki: KernelInputs, *, photons: int, seed: int, c
             n_adj = np.zeros_like(n)
             n_light = n.copy()
         states = chunk_states(seed, first, n.size)
-        with numba.parallel_chunksize(1):
-            raw = run_path_chunks(ki, states, np.ascontiguousarray(n_adj), np.ascontiguousarray(n_light), pdf, cdf,
-                                  etendue, tube)
-        tally.add_chunks(raw, n_adj, n_light)
+        for part, raw in kernel.map(states, np.ascontiguousarray(n_adj), np.ascontiguousarray(n_light)):
+            tally.add_chunks(raw, n_adj[part], n_light[part])
 
     tally.stopping = run_batches(photons=photons, chunk_photons=chunk_photons, threads=threads,
                                  max_batch=64 * threads, run_batch=run_batch, error=lambda: path_error(tally, rule),

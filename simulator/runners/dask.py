@@ -1,0 +1,244 @@
+"""The Dask runner: a run's chunks as tasks on a ``distributed`` cluster (the ``dask`` extra).
+
+How a run maps onto the cluster
+-------------------------------
+* :meth:`DaskRunner.bind` scatters the kernel's shared arguments (the lowered scene and the other broadcast
+  arrays) to every worker once per run (``client.scatter(..., broadcast=True)``).
+* :meth:`~simulator.runners.BoundKernel.map` cuts a batch of chunks into tasks of consecutive chunks (about
+  ``tasks_per_worker`` tasks per worker, at least as many chunks per task as a worker has threads); a task carries
+  its chunks' seed states and sizes (40 bytes a chunk) and returns the kernel's per-chunk tallies. Its key names
+  the run and the chunk range (``fluorosim-chunks-RUN-FIRST-END``), so a task recomputed after a lost worker is
+  the same task, and the client takes each result once, in chunk order: no chunk is counted twice, and the
+  tallies are added in the same order as locally (bit-identical results for a seed, on any number of workers).
+* Tasks have ``retries``; the tasks of a worker that dies are rescheduled by the scheduler.
+* A consumer that stops (an exception, a cancelled job) cancels the tasks it has not taken.
+* On a worker, one kernel runs at a time per process, with numba threads set to the worker's thread count (and
+  restored after): a worker started with ``--nthreads N`` runs one kernel on N cores, not N kernels on N cores
+  each. The kernels compile (or load from ``NUMBA_CACHE_DIR``) on a worker's first task; :meth:`DaskRunner.warmup`
+  does it up front.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import threading
+import uuid
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import numba
+import numpy as np
+
+from . import INSTALL_HINT, PER_CHUNK, BoundKernel, Runner, RunnerUnavailable
+
+_KERNEL_LOCK = threading.Lock()
+"""One kernel at a time in a worker process (each uses all the worker's threads)."""
+
+
+def _distributed():
+    try:
+        import distributed
+    except ImportError:
+        raise RunnerUnavailable(INSTALL_HINT) from None
+    return distributed
+
+
+def kernel_ref(fn: Callable) -> str:
+    """``module:qualname`` of a module-level function or numba dispatcher (workers import it by this name)."""
+    py = getattr(fn, "py_func", fn)
+    return f"{py.__module__}:{py.__qualname__}"
+
+
+def _resolve(ref: str) -> Callable:
+    module, name = ref.split(":", 1)
+    obj = importlib.import_module(module)
+    for part in name.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+@contextmanager
+def worker_threads():
+    """On a Dask worker: hold the process's kernel lock and set numba threads to the worker's thread count."""
+    try:
+        from distributed import get_worker
+
+        n = int(getattr(get_worker(), "nthreads", 1) or 1)
+    except (ImportError, ValueError):  # not on a worker
+        n = numba.get_num_threads()
+    n = max(1, min(n, numba.config.NUMBA_NUM_THREADS))
+    with _KERNEL_LOCK:
+        previous = numba.get_num_threads()
+        numba.set_num_threads(n)
+        try:
+            yield n
+        finally:
+            numba.set_num_threads(previous)
+
+
+def run_kernel_task(ref: str, args: tuple, *parts: np.ndarray) -> tuple:
+    """A task: the kernel ``ref`` on ``args`` with its :data:`PER_CHUNK` slots filled by ``parts``."""
+    fn = _resolve(ref)
+    it = iter(parts)
+    full = [next(it) if a is PER_CHUNK else a for a in args]
+    with worker_threads(), numba.parallel_chunksize(1):
+        return fn(*full)
+
+
+def call_task(fn: Callable, kwargs: dict) -> Any:
+    """A task: ``fn(**kwargs)`` with the worker's numba threads."""
+    with worker_threads():
+        return fn(**kwargs)
+
+
+def _warm_task() -> float:
+    from ..api import warmup
+
+    with worker_threads():
+        return warmup()
+
+
+def task_ranges(n: int, workers: int, worker_threads_max: int, tasks_per_worker: int) -> list[tuple[int, int]]:
+    """Consecutive ``(lo, hi)`` chunk ranges that cut a batch of ``n`` chunks into tasks."""
+    if n <= 0:
+        return []
+    per_task = max(worker_threads_max, math.ceil(n / max(1, tasks_per_worker * workers)))
+    return [(lo, min(n, lo + per_task)) for lo in range(0, n, per_task)]
+
+
+class _DaskKernel(BoundKernel):
+    def __init__(self, runner: DaskRunner, kernel: Callable, args: tuple):
+        self.runner = runner
+        self.client = runner.client
+        self.ref = kernel_ref(kernel)
+        self.slots = sum(1 for a in args if a is PER_CHUNK)
+        self.run_id = uuid.uuid4().hex[:16]
+        self.name = self.ref.rsplit(":", 1)[1]
+        nthreads = self.client.nthreads()
+        self.workers = max(1, len(nthreads))
+        self.worker_threads = max([1, *nthreads.values()])
+        # one future for the whole tuple (scattering a tuple would scatter each element)
+        self.shared = self.client.scatter([args], broadcast=True, hash=False)[0]
+        self.done = 0  # chunks handed out so far: batches are consecutive, so this is the batch's first chunk
+
+    def keys(self, n: int) -> list[tuple[str, int, int]]:
+        ranges = task_ranges(n, self.workers, self.worker_threads, self.runner.tasks_per_worker)
+        first = self.done
+        return [(f"fluorosim-chunks-{self.name}-{self.run_id}-{first + lo}-{first + hi}", lo, hi) for lo, hi in ranges]
+
+    def map(self, *per_chunk: Any) -> Iterator[tuple[slice, tuple]]:
+        if self.shared is None:
+            raise RuntimeError("the bound kernel was closed")
+        if len(per_chunk) != self.slots:
+            raise TypeError(f"expected {self.slots} per-chunk arguments, got {len(per_chunk)}")
+        n = len(per_chunk[0]) if per_chunk else 0
+        tasks = self.keys(n)
+        self.done += n
+        futures = [self.client.submit(run_kernel_task, self.ref, self.shared,
+                                      *[np.ascontiguousarray(a[lo:hi]) for a in per_chunk],
+                                      key=key, pure=False, retries=self.runner.retries)
+                   for key, lo, hi in tasks]
+        taken = 0
+        try:
+            for (_, lo, hi), future in zip(tasks, futures):
+                raw = future.result()
+                futures[taken] = None  # release the task's result on the cluster once taken
+                taken += 1
+                yield slice(lo, hi), raw
+        finally:
+            rest = [f for f in futures[taken:] if f is not None]
+            if rest:
+                self.client.cancel(rest)
+
+    def close(self) -> None:
+        if self.shared is not None:
+            self.shared.release()
+            self.shared = None
+
+
+class DaskRunner(Runner):
+    """Run chunks (and independent calls) on a Dask cluster.
+
+    Parameters
+    ----------
+    client : distributed.Client
+        A connected client.
+    tasks_per_worker : int
+        Tasks a batch is cut into, per worker (batches last about a second; see docs/performance.md for the
+        task overhead this keeps under 1%).
+    retries : int
+        ``retries`` of each task (a task that raised is run again this many times; tasks of a lost worker are
+        rescheduled by the scheduler in any case).
+    owned : bool
+        Close the client in :meth:`close` (set by :meth:`connect`).
+    """
+
+    def __init__(self, client, *, tasks_per_worker: int = 2, retries: int = 2, owned: bool = False):
+        self.client = client
+        self.tasks_per_worker = int(tasks_per_worker)
+        self.retries = int(retries)
+        self.owned = owned
+
+    @classmethod
+    def connect(cls, address: str, *, timeout: float = 30.0, **kw) -> DaskRunner:
+        """Connect to the scheduler at ``address`` (``tcp://HOST:PORT``); the runner closes the client.
+
+        Raises
+        ------
+        RunnerUnavailable
+            dask.distributed is not installed.
+        OSError
+            No scheduler answered at ``address`` within ``timeout`` seconds.
+        """
+        distributed = _distributed()
+        client = distributed.Client(address, timeout=timeout, set_as_default=False)
+        return cls(client, owned=True, **kw)
+
+    @property
+    def threads(self) -> int:  # type: ignore[override]
+        return max(1, sum(self.client.nthreads().values()))
+
+    @property
+    def name(self) -> str:  # type: ignore[override]
+        nthreads = self.client.nthreads()
+        return (f"dask:{self.client.scheduler.address} ({len(nthreads)} workers, "
+                f"{sum(nthreads.values())} threads)")
+
+    def bind(self, kernel: Callable, *args: Any) -> BoundKernel:
+        return _DaskKernel(self, kernel, args)
+
+    def call_each(self, fn: Callable[..., Any], calls: Iterable[dict],
+                  progress: Callable[[int, int], None] | None = None) -> list:
+        calls = list(calls)
+        run_id = uuid.uuid4().hex[:16]
+        name = getattr(fn, "__name__", "call")
+        futures = [self.client.submit(call_task, fn, kw, key=f"fluorosim-call-{name}-{run_id}-{i}", pure=False,
+                                      retries=self.retries) for i, kw in enumerate(calls)]
+        out = []
+        try:
+            for i, future in enumerate(futures):
+                out.append(future.result())
+                futures[i] = None
+                if progress is not None:
+                    progress(len(out), len(calls))
+        finally:
+            rest = [f for f in futures[len(out):] if f is not None]
+            if rest:
+                self.client.cancel(rest)
+        return out
+
+    def warmup(self) -> dict[str, float]:
+        """Compile (or load from the numba cache) the forward kernel on every worker now; seconds per worker.
+
+        Without it a worker compiles on its first task (once per process: a restarted worker does it again).
+        """
+        futures = {w: self.client.submit(_warm_task, key=f"fluorosim-warmup-{uuid.uuid4().hex[:16]}", pure=False,
+                                          workers=[w], allow_other_workers=False)
+                   for w in self.client.nthreads()}
+        return {w: f.result() for w, f in futures.items()}
+
+    def close(self) -> None:
+        if self.owned:
+            self.client.close()
