@@ -134,16 +134,19 @@ def validate_simulation(data: Any, settings: Settings, repo) -> Submission:
                       photons=scene.photons)
 
 
-def run_simulation(request: str, progress: Callable[[float, str | None], None], *, threads: int | None = None) -> str:
+def run_simulation(request: str, progress: Callable[[float, str | None], None], *, threads: int | None = None,
+                   runner=None) -> str:
     """Run a stored simulation job; returns the result JSON (:class:`simulator.result.SimulationResult`).
 
-    ``progress(fraction, stage)`` is called after every batch; it raises to stop the run.
+    ``progress(fraction, stage)`` is called after every batch; it raises to stop the run. ``runner``: where the
+    chunks run (:func:`simulator.simulate`; default this process).
     """
     from simulator.api import simulate
     from simulator.scene import Scene
 
     scene = Scene.model_validate_json(request)
-    result = simulate(scene, threads=threads, progress=lambda done, total: progress(done / max(total, 1), None))
+    result = simulate(scene, threads=threads, progress=lambda done, total: progress(done / max(total, 1), None),
+                      runner=runner)
     return result.model_dump_json()
 
 
@@ -243,7 +246,7 @@ def _plain(x):
 
 
 def run_calibration(spec: dict, data_csv: str, progress: Callable[[str, int, int], None],
-                    cancelled: Callable[[], bool], *, threads: int | None = None) -> dict:
+                    cancelled: Callable[[], bool], *, threads: int | None = None, runner=None) -> dict:
     """Run a calibration with :func:`simulator.calibration.calibrate`; returns its summary as plain JSON data.
 
     Parameters
@@ -259,6 +262,8 @@ def run_calibration(spec: dict, data_csv: str, progress: Callable[[str, int, int
         :class:`JobCancelled`.
     threads : int, optional
         Numba threads of the simulations.
+    runner : optional
+        Where the simulations run (:func:`simulator.calibration.calibrate`; default this process).
 
     Raises
     ------
@@ -274,7 +279,7 @@ def run_calibration(spec: dict, data_csv: str, progress: Callable[[str, int, int
             raise JobCancelled("cancelled")
 
     result = calibrate(spec, parse_lab_data(data_csv, source="data"), None, threads=threads, progress=report,
-                       plots=False)
+                       plots=False, runner=runner)
     return _plain(result.summary)
 
 
@@ -290,10 +295,11 @@ class Progress:
         raise NotImplementedError
 
 
-def execute(kind: str, request: str, progress: Progress, *, threads: int | None = None) -> str:
-    """Run a claimed job of ``kind``; returns the result JSON."""
+def execute(kind: str, request: str, progress: Progress, *, threads: int | None = None, runner=None) -> str:
+    """Run a claimed job of ``kind``; returns the result JSON. ``runner``: where its simulations run (default
+    this process; a :class:`simulator.runners.dask.DaskRunner` with ``FLUOROSIM_DASK_SCHEDULER``)."""
     if kind == "simulation":
-        return run_simulation(request, progress, threads=threads)
+        return run_simulation(request, progress, threads=threads, runner=runner)
     if kind == "calibration":
         req = json.loads(request)
 
@@ -301,5 +307,5 @@ def execute(kind: str, request: str, progress: Progress, *, threads: int | None 
             progress(done / total if total else 0.0, stage)
 
         return json.dumps(run_calibration(req["spec"], req["data"], stage_progress, progress.cancelled,
-                                          threads=threads))
+                                          threads=threads, runner=runner))
     raise ValueError(f"unknown job kind {kind!r}")

@@ -66,6 +66,10 @@ class Settings(BaseSettings):
         A job running longer is stopped at its next batch boundary and marked failed with the reason.
     max_resample_points : int
         Largest number of points of a resampled spectrum (``GET /dyes/{id}/spectra``).
+    dask_scheduler : str, optional
+        Address of a Dask scheduler (``FLUOROSIM_DASK_SCHEDULER=tcp://HOST:PORT``; needs ``fluorosim[dask]``):
+        each worker process then runs its jobs' chunks (and a calibration's simulations) on that cluster instead of
+        its own threads. Results do not depend on it.
     """
 
     model_config = SettingsConfigDict(env_prefix="FLUOROSIM_", extra="ignore")
@@ -87,6 +91,7 @@ class Settings(BaseSettings):
     max_detector_bins: Annotated[int, Field(ge=1)] = 200_000
     max_job_seconds: Annotated[float, Field(gt=0)] = 3600.0
     max_resample_points: Annotated[int, Field(ge=2)] = 100_000
+    dask_scheduler: str | None = None
 
     @field_validator("max_photons", "max_calibration_photons", mode="before")
     @classmethod

@@ -10,7 +10,9 @@ threads or locks inherited from the HTTP process). A worker
   result and the final state in one transaction, guarded by "still running on this worker";
 * reports progress after every batch of chunks (about 1 s of work, at most every ``REPORT_EVERY_S``); a report
   answers whether the job was asked to cancel, and the callback then raises, which stops the estimator between
-  batches.
+  batches;
+* with ``FLUOROSIM_DASK_SCHEDULER`` set, connects to that Dask scheduler once and runs its jobs' chunks there
+  (progress and cancellation as above: a cancelled job leaves no task on the cluster).
 """
 
 from __future__ import annotations
@@ -132,15 +134,16 @@ def _finish(store, job_id: str, worker: str, status: str, attempts: int = 5, **k
     return False
 
 
-def run_one(store, claimed, worker: str, parent_pid: int, settings) -> str:
-    """Run a claimed job to its end and store the outcome; returns the final status."""
+def run_one(store, claimed, worker: str, parent_pid: int, settings, runner=None) -> str:
+    """Run a claimed job to its end and store the outcome; returns the final status (the job runs on
+    ``runner``: this process by default, the Dask cluster of ``FLUOROSIM_DASK_SCHEDULER`` if set)."""
     from .jobs import JobCancelled, JobStopped, execute
 
     log = logging.getLogger("fluorosim.worker")
     rep = Reporter(store, claimed.id, worker, parent_pid, settings.max_job_seconds)
     try:
         rep(0.0)  # a job cancelled between its claim and now stops here
-        result = execute(claimed.kind, claimed.request, rep, threads=settings.threads_per_job)
+        result = execute(claimed.kind, claimed.request, rep, threads=settings.threads_per_job, runner=runner)
     except JobCancelled:
         _finish(store, claimed.id, worker, "cancelled", error="cancelled on request while running")
         return "cancelled"
@@ -182,6 +185,11 @@ def worker_main(index: int, settings_json: str, ready_queue, wake, parent_pid: i
 
     store = JobStore(get_engine(settings.database_url))
     name = worker_name(index)
+    runner = None
+    if settings.dask_scheduler:
+        from simulator.runners import resolve_runner
+
+        runner = resolve_runner(settings.dask_scheduler)[0]  # RunnerUnavailable names the extra to install
     seconds = warm_up() if settings.warmup else 0.0
     ready_queue.put(("ready", index, os.getpid(), seconds))
     while os.getppid() == parent_pid:
@@ -195,6 +203,6 @@ def worker_main(index: int, settings_json: str, ready_queue, wake, parent_pid: i
             wake.wait(settings.poll_interval_s)
             continue
         try:
-            run_one(store, claimed, name, parent_pid, settings)
+            run_one(store, claimed, name, parent_pid, settings, runner)
         except ParentGone:
             return

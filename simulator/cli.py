@@ -1,8 +1,8 @@
 """The ``fluorosim`` command line.
 
 ``fluorosim simulate SCENE.json [--photons N] [--seed S] [--estimator E] [--quality Q | --target-relative-error
-E] [--time-budget S] [--threads T] [--output OUT.json]`` validates the scene,
-runs it and writes the result as JSON (stdout without ``--output``); a progress bar appears on stderr once a run
+E] [--time-budget S] [--threads T] [--scheduler tcp://HOST:PORT] [--output OUT.json]`` validates the scene,
+runs it (on a Dask cluster with ``--scheduler``: same result) and writes the result as JSON (stdout without ``--output``); a progress bar appears on stderr once a run
 has taken more than a second. A bad scene exits with status 2 and one line per problem, naming the field. With
 cameras in the scene and ``--output OUT.json``, each camera's arrays go to ``OUT.camera-NAME.npz`` and its sRGB
 rendering to ``OUT.camera-NAME.png``.
@@ -23,7 +23,7 @@ from typing import Annotated
 import typer
 from pydantic import ValidationError
 
-from .clitools import err, fail, format_validation_error
+from .clitools import err, fail, format_validation_error, open_runner
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="fluorosim: spectral Monte Carlo of "
                   "fluorescent, scattering media in slabs and cuvettes.")
@@ -107,6 +107,9 @@ def simulate(
     time_budget: Annotated[float | None, typer.Option(help="Stop after about this many seconds.")] = None,
     threads: Annotated[int | None, typer.Option(help="Numba threads (default: all cores); the result does "
                                                 "not depend on it.")] = None,
+    scheduler: Annotated[str | None, typer.Option(help="Run the chunks on the Dask cluster of this scheduler "
+                                                 "(tcp://HOST:PORT; needs fluorosim[dask]); the result does not "
+                                                 "depend on it.")] = None,
     output: Annotated[Path | None, typer.Option("--output", "-o", help="Write the result JSON here.")] = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar on stderr for long runs.")] = True,
 ) -> None:
@@ -137,11 +140,14 @@ def simulate(
             fail(f"--threads must be between 1 and {numba.config.NUMBA_NUM_THREADS} (got {threads})")
     from .api import simulate as run
 
+    runner = open_runner(scheduler)
     bar = _LazyProgress(enabled=progress and err.is_terminal)
     try:
-        result = run(model, threads=threads, progress=bar)
+        result = run(model, threads=threads, progress=bar, runner=runner)
     finally:
         bar.close()
+        if runner is not None:
+            runner.close()
     text = result.model_dump_json(indent=1)
     if output is None:
         sys.stdout.write(text + "\n")

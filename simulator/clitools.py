@@ -39,3 +39,19 @@ def fail(message: str, details: list[str] = ()) -> None:
     raise typer.Exit(EXIT_BAD_INPUT)
 
 
+
+
+def open_runner(scheduler: str | None):
+    """The runner of ``--scheduler``: None (local) without it, else a :class:`~simulator.runners.dask.DaskRunner`
+    connected to that scheduler (the caller closes it). Exits with status 2 when dask.distributed is missing or no
+    scheduler answers."""
+    if scheduler is None:
+        return None
+    from .runners import RunnerUnavailable, resolve_runner
+
+    try:
+        return resolve_runner(scheduler)[0]
+    except RunnerUnavailable as exc:
+        fail(f"--scheduler {scheduler}: {exc}")
+    except (OSError, TimeoutError, ValueError) as exc:
+        fail(f"--scheduler {scheduler}: cannot reach the Dask scheduler: {exc}")

@@ -12,7 +12,7 @@ from typing import Annotated
 
 import typer
 
-from ..clitools import err, fail, format_validation_error
+from ..clitools import err, fail, format_validation_error, open_runner
 
 
 class _StageProgress:
@@ -57,6 +57,9 @@ def calibrate(
     overwrite: Annotated[bool, typer.Option(help="Start afresh even if --out holds another calibration's chain.")]
     = False,
     progress: Annotated[bool, typer.Option(help="Show progress bars on stderr.")] = True,
+    scheduler: Annotated[str | None, typer.Option(help="Run the simulations on the Dask cluster of this scheduler "
+                                                 "(tcp://HOST:PORT; needs fluorosim[dask]); the result does not "
+                                                 "depend on it.")] = None,
 ) -> None:
     """Calibrate the scene's parameters against a measured spectrum (emcee on an emulated forward model)."""
     from pydantic import ValidationError
@@ -81,15 +84,18 @@ def calibrate(
 
         if not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
             fail(f"--threads must be between 1 and {numba.config.NUMBA_NUM_THREADS} (got {threads})")
+    runner = open_runner(scheduler)
     bar = _StageProgress(enabled=progress and err.is_terminal)
     t0 = time.perf_counter()
     try:
-        result = run(model, lab, out, threads=threads, progress=bar, overwrite=overwrite)
+        result = run(model, lab, out, threads=threads, progress=bar, overwrite=overwrite, runner=runner)
     except (CalibrationError, LabDataError) as exc:
         bar.close()
         fail(str(exc))
     finally:
         bar.close()
+        if runner is not None:
+            runner.close()
     d = result.summary["diagnostics"]
     fm = result.summary["forward_model"]
     state = "converged" if d["converged"] else "NOT converged (step cap reached)"

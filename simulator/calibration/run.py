@@ -153,8 +153,12 @@ def _scene_builder(spec: CalibrationSpec):
 
 
 def build_forward_model(spec: CalibrationSpec, data: LabData, window: slice, *, threads: int | None = None,
-                        progress: Progress | None = None, cache: Path | None = None) -> ForwardModelBundle:
+                        progress: Progress | None = None, cache: Path | None = None,
+                        runner=None) -> ForwardModelBundle:
     """Run (or load from ``cache``) the design and hold-out simulations and fit the emulator.
+
+    The simulations run on ``runner`` (see :func:`simulator.simulate`): locally one after another, on a Dask
+    cluster as one task each.
 
     The design covers :meth:`CalibrationSpec.design_box`, the hold-out points the prior box.
 
@@ -193,11 +197,18 @@ def build_forward_model(spec: CalibrationSpec, data: LabData, window: slice, *, 
     common_args = {"detector": det, "signal": spec.observable.signal, "bins": window, "photons": photons,
                    "threads": threads, "progress": progress}
     if design is None:
-        z = design_points(lo, hi, n, base)
-        design = run_points(z, design_seeds, scene_at, stage="design simulations", **common_args)
-        zh = holdout_points(prior_lo, prior_hi, m, base)
-        holdout = run_points(zh, holdout_seeds, scene_at, stage="hold-out simulations",
-                             **{**common_args, "photons": spec.holdout_photons()})
+        from ..runners import resolve_runner
+
+        run_on, owned = resolve_runner(runner, threads)
+        try:
+            z = design_points(lo, hi, n, base)
+            design = run_points(z, design_seeds, scene_at, stage="design simulations", runner=run_on, **common_args)
+            zh = holdout_points(prior_lo, prior_hi, m, base)
+            holdout = run_points(zh, holdout_seeds, scene_at, stage="hold-out simulations", runner=run_on,
+                                 **{**common_args, "photons": spec.holdout_photons()})
+        finally:
+            if owned:
+                run_on.close()
         run_count = n + m
     try:
         em = Emulator.fit(design, lo=lo, hi=hi, wavelength_nm=wl, step_nm=grid.step_nm, photons=photons,
@@ -229,7 +240,8 @@ def _prior_dump(prior) -> dict | None:
 # ---------------------------------------------------------------------------------------------- the driver
 def calibrate(spec: CalibrationSpec | dict | str | Path, data: LabData | str | Path, out: str | Path | None = None,
               *, threads: int | None = None, progress: Progress | None = None, overwrite: bool = False,
-              forward_model: ForwardModelBundle | None = None, plots: bool = True) -> CalibrationResult:
+              forward_model: ForwardModelBundle | None = None, plots: bool = True,
+              runner=None) -> CalibrationResult:
     """Calibrate the scene's parameters against lab data.
 
     Parameters
@@ -245,6 +257,10 @@ def calibrate(spec: CalibrationSpec | dict | str | Path, data: LabData | str | P
         Without ``out`` nothing is written and the chain is kept in memory.
     threads : int, optional
         Numba threads for the simulations (results do not depend on it).
+    runner : "local", distributed.Client, str or Runner, optional
+        Where the simulations run (see :func:`simulator.simulate`): on a Dask cluster the design and hold-out
+        simulations are one task each and the best-fit simulation's chunks are spread over the workers. The
+        results do not depend on it.
     progress : callable, optional
         ``progress(stage, done, total)``.
     overwrite : bool
@@ -300,7 +316,7 @@ def calibrate(spec: CalibrationSpec | dict | str | Path, data: LabData | str | P
             raise CalibrationError("forward_model: built for another spec or other data wavelengths")
         bundle = forward_model
     else:
-        bundle = build_forward_model(spec, data, window, threads=threads, progress=progress,
+        bundle = build_forward_model(spec, data, window, threads=threads, progress=progress, runner=runner,
                                      cache=out_dir / FORWARD_MODEL_FILE if out_dir is not None else None)
     em = bundle.emulator
 
@@ -325,7 +341,7 @@ def calibrate(spec: CalibrationSpec | dict | str | Path, data: LabData | str | P
     # ------------------------------------------------------------------ best fit at full accuracy
     if progress is not None:
         progress("best-fit simulation", 0, 1)
-    best = _best_fit(spec, layout, posterior, chain, sel, bundle, threads)
+    best = _best_fit(spec, layout, posterior, chain, sel, bundle, threads, runner)
     if progress is not None:
         progress("best-fit simulation", 1, 1)
     checks = best["result"].checks.model_dump(mode="json")
@@ -383,7 +399,7 @@ def calibrate(spec: CalibrationSpec | dict | str | Path, data: LabData | str | P
 
 
 def _best_fit(spec, layout: Layout, posterior: Posterior, chain: Chain, sel: Selection,
-              bundle: ForwardModelBundle, threads) -> dict:
+              bundle: ForwardModelBundle, threads, runner=None) -> dict:
     from ..api import scene_sha256, simulate
 
     z = chain.map_point[None, :]
@@ -392,7 +408,7 @@ def _best_fit(spec, layout: Layout, posterior: Posterior, chain: Chain, sel: Sel
     scene = spec.scene_at(phys)
     photons = spec.best_fit_photons()
     seed = bundle.seeds["best_fit"]
-    result = simulate(scene, photons=photons, seed=seed, threads=threads)
+    result = simulate(scene, photons=photons, seed=seed, threads=threads, runner=runner)
     det = result.detectors[spec.observable.detector]
     if spec.observable.signal == "total":
         y, se = np.asarray(det.photons_per_nm), np.asarray(det.photons_per_nm_stderr)
