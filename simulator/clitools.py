@@ -47,11 +47,13 @@ def open_runner(scheduler: str | None):
     scheduler answers."""
     if scheduler is None:
         return None
+    from rich.markup import escape
+
     from .runners import RunnerUnavailable, resolve_runner
 
     try:
         return resolve_runner(scheduler)[0]
     except RunnerUnavailable as exc:
-        fail(f"--scheduler {scheduler}: {exc}")
+        fail(escape(f"--scheduler {scheduler}: {exc}"))
     except (OSError, TimeoutError, ValueError) as exc:
-        fail(f"--scheduler {scheduler}: cannot reach the Dask scheduler: {exc}")
+        fail(escape(f"--scheduler {scheduler}: cannot reach the Dask scheduler: {exc}"))

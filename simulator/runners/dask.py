@@ -182,7 +182,7 @@ class DaskRunner(Runner):
         self.owned = owned
 
     @classmethod
-    def connect(cls, address: str, *, timeout: float = 30.0, **kw) -> DaskRunner:
+    def connect(cls, address: str, *, timeout: float = 10.0, **kw) -> DaskRunner:
         """Connect to the scheduler at ``address`` (``tcp://HOST:PORT``); the runner closes the client.
 
         Raises
