@@ -4,8 +4,8 @@ How a run maps onto the cluster
 -------------------------------
 * :meth:`DaskRunner.bind` scatters the kernel's shared arguments (the lowered scene and the other broadcast
   arrays) to every worker once per run (``client.scatter(..., broadcast=True)``).
-* :meth:`~simulator.runners.BoundKernel.map` cuts a batch of chunks into tasks of consecutive chunks (about
-  ``tasks_per_worker`` tasks per worker, at least as many chunks per task as a worker has threads); a task carries
+* :meth:`~simulator.runners.BoundKernel.map` cuts a batch of chunks into tasks of consecutive chunks (``tasks_per_worker`` tasks per worker, one by default, and at least as many
+  chunks per task as a worker has threads); a task carries
   its chunks' seed states and sizes (40 bytes a chunk) and returns the kernel's per-chunk tallies. Its key names
   the run and the chunk range (``fluorosim-chunks-RUN-FIRST-END``), so a task recomputed after a lost worker is
   the same task, and the client takes each result once, in chunk order: no chunk is counted twice, and the
@@ -166,8 +166,9 @@ class DaskRunner(Runner):
     client : distributed.Client
         A connected client.
     tasks_per_worker : int
-        Tasks a batch is cut into, per worker (batches last about a second; see docs/performance.md for the
-        task overhead this keeps under 1%).
+        Tasks a batch is cut into, per worker. Batches last about a second, so the default (one task per worker
+        and batch) makes a task about a second of a worker's time: a few milliseconds of overhead per task stay
+        under 1% (docs/performance.md, bench/scaling.py).
     retries : int
         ``retries`` of each task (a task that raised is run again this many times; tasks of a lost worker are
         rescheduled by the scheduler in any case).
@@ -175,7 +176,7 @@ class DaskRunner(Runner):
         Close the client in :meth:`close` (set by :meth:`connect`).
     """
 
-    def __init__(self, client, *, tasks_per_worker: int = 2, retries: int = 2, owned: bool = False):
+    def __init__(self, client, *, tasks_per_worker: int = 1, retries: int = 2, owned: bool = False):
         self.client = client
         self.tasks_per_worker = int(tasks_per_worker)
         self.retries = int(retries)
