@@ -44,14 +44,14 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from simulator import simulate  # noqa: E402
-from simulator.estimators.driver import chunk_range  # noqa: E402
-from simulator.kernels.transport import run_chunks  # noqa: E402
-from simulator.lower import lower_scene  # noqa: E402
-from simulator.runners import PER_CHUNK, LocalRunner  # noqa: E402
-from simulator.runners.dask import DaskRunner  # noqa: E402
-from simulator.scene import Scene  # noqa: E402
-from simulator.seeding import chunk_states  # noqa: E402
+from simulator import simulate
+from simulator.estimators.driver import chunk_range
+from simulator.kernels.transport import run_chunks
+from simulator.lower import lower_scene
+from simulator.runners import PER_CHUNK, LocalRunner
+from simulator.runners.dask import DaskRunner
+from simulator.scene import Scene
+from simulator.seeding import chunk_states
 
 SCENE = {
     "geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 1.5], "wall_thickness_cm": 0.125, "n_wall": 1.5,
@@ -107,7 +107,7 @@ def overheads(client, scene: dict, tasks: int) -> dict:
     try:
         list(local.map(states, sizes))
         t0 = time.perf_counter()
-        raw = [r for _, r in local.map(states, sizes)][0]
+        raw = next(r for _, r in local.map(states, sizes))
         t_local = time.perf_counter() - t0
     finally:
         numba.set_num_threads(previous)
@@ -142,7 +142,7 @@ def main() -> None:
     for threads in (1, 2):
         threads = min(threads, numba.config.NUMBA_NUM_THREADS)
         simulate({**scene, "photons": 20_000}, threads=threads)
-        dt, res = _best(lambda: simulate(scene, threads=threads), args.repeats)
+        dt, res = _best(lambda threads=threads: simulate(scene, threads=threads), args.repeats)
         reference = reference or _payload(res)
         rows.append({"runner": f"local, {threads} thread{'s' if threads > 1 else ''}", "workers": 0,
                      "threads": threads, "seconds": dt, "photons_per_s": args.photons / dt, "identical": True})

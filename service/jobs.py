@@ -278,8 +278,9 @@ def run_calibration(spec: dict, data_csv: str, progress: Callable[[str, int, int
         if cancelled():
             raise JobCancelled("cancelled")
 
+    extra = {} if runner is None else {"runner": runner}
     result = calibrate(spec, parse_lab_data(data_csv, source="data"), None, threads=threads, progress=report,
-                       plots=False, runner=runner)
+                       plots=False, **extra)
     return _plain(result.summary)
 
 

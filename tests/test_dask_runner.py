@@ -118,7 +118,7 @@ def test_a_worker_killed_mid_run_does_not_change_the_result(client):
     scene = _scene(photons=600_000, chunk_photons=1000)
     local = simulate(scene)
     pids = client.run(os.getpid)
-    victim = sorted(pids)[0]
+    victim = min(pids)
     started = threading.Event()
     killed: dict = {}
     out: dict = {}

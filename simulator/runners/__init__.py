@@ -20,9 +20,9 @@ order.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator
-from typing import Any
+from typing import Any, Self
 
-__all__ = ["PER_CHUNK", "BoundKernel", "Runner", "RunnerUnavailable", "LocalRunner", "resolve_runner"]
+__all__ = ["PER_CHUNK", "BoundKernel", "LocalRunner", "Runner", "RunnerUnavailable", "resolve_runner"]
 
 INSTALL_HINT = "running on a Dask cluster needs dask.distributed: pip install 'fluorosim[dask]'"
 
@@ -114,14 +114,14 @@ class Runner:
     def close(self) -> None:
         """Release the runner's resources (a client it opened itself)."""
 
-    def __enter__(self) -> Runner:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
 
 
-from .local import LocalRunner  # noqa: E402
+from .local import LocalRunner
 
 
 def resolve_runner(runner: Any, threads: int | None = None) -> tuple[Runner, bool]:
