@@ -13,12 +13,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
 from ..kernels import elastic as ek
 from ..lower import KernelInputs
 from ..result import LEDGER_KEYS, DetectorSpectrum, FluorophoreTally
+from ..runners import PER_CHUNK, LocalRunner, Runner
 from ..seeding import chunk_states
 from ..stopping import StoppingRule
 from .driver import run_batches
@@ -147,7 +147,7 @@ def elastic_error(tally: WeightedTally, rule: StoppingRule | None) -> float:
 
 def run_elastic(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int, threads: int = 1,
                 batch_chunks: int | None = None, progress: Progress | None = None,
-                rule: StoppingRule | None = None) -> WeightedTally:
+                rule: StoppingRule | None = None, runner: Runner | None = None) -> WeightedTally:
     """Trace ``photons`` weighted packets of the lowered, non-fluorescing scene ``ki`` (fewer under an adaptive
     ``rule``) and return the summed tallies; arguments as :func:`simulator.estimators.forward.run_forward`.
 
@@ -159,11 +159,12 @@ def run_elastic(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int
     bytes_per_chunk = 16 * max(1, ki.det_face.shape[0]) * ki.source_cdf.shape[0] + 1024
     max_batch = max(threads, min(64 * threads, MAX_BATCH_BYTES // bytes_per_chunk))
 
+    kernel = (runner or LocalRunner(threads)).bind(ek.run_elastic_chunks, ki, PER_CHUNK, PER_CHUNK)
+
     def run_batch(first: int, n: np.ndarray) -> None:
         states = chunk_states(seed, first, n.size)
-        with numba.parallel_chunksize(1):
-            raw = ek.run_elastic_chunks(ki, states, np.ascontiguousarray(n))
-        tally.add_chunks(raw, n)
+        for part, raw in kernel.map(states, np.ascontiguousarray(n)):  # in chunk order
+            tally.add_chunks(raw, n[part])
 
     tally.stopping = run_batches(photons=photons, chunk_photons=chunk_photons, threads=threads,
                                  max_batch=max_batch, run_batch=run_batch,
