@@ -84,30 +84,35 @@ def main() -> None:
     for name, signal, scene in CASES:
         adaptive = "target_relative_error" in scene
         fixed = {k: v for k, v in scene.items() if k != "target_relative_error"}
+        # the cascade shortcut needs the target error (the planned run then stops at it, capped at --photons)
+        variants = {"full": {**fixed, "shortcuts": False}, "planned": scene if adaptive else fixed}
+        if not adaptive:  # elastic scenes: also the weighted kernel forced
+            variants["weighted"] = {**fixed, "elastic_kernel": "weighted"}
         best = {}
         for rep in range(args.reps):
-            # the cascade shortcut needs the target error (the planned run then stops at it, capped at --photons)
-            for label, sc in (("full", {**fixed, "shortcuts": False}), ("planned", scene if adaptive else fixed)):
+            for label, sc in variants.items():
                 t, r = measure(sc, args.photons, args.threads, seed=100 + rep)
-                err = worst_error(r, signal)
                 if label not in best or t < best[label][0]:
-                    best[label] = (t, err, r)
-        (tf, ef, rf), (tp, ep, rp) = best["full"], best["planned"]
-        to_full = tf * (ef / 0.01) ** 2 if ef > 0 else 0.0
-        to_planned = tp * (ep / 0.01) ** 2 if ep > 0 else 0.0
-        photons_f = rf.provenance.photons
-        photons_p = rp.provenance.photons
-        rows.append((name, rp.plan.kernel + (" + " + "; ".join(s.split(" (")[0] for s in rp.plan.shortcuts
-                                                                  if "kernel" not in s) if rp.plan.shortcuts else ""),
-                     photons_f / tf, ef, photons_p / tp, ep, to_full, to_planned))
-    print(f"photons per run {args.photons}, best of {args.reps}, {args.threads} threads\n")
-    print("| scene | planned run | full: photons/s | full: rel. error | planned: photons/s | planned: rel. error "
-          "| full: s to 1% | planned: s to 1% | gain |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for name, plan, rf_, ef, rp_, ep, tf, tp in rows:
+                    best[label] = (t, worst_error(r, signal), r)
+        to_1 = {k: (t * (e / 0.01) ** 2, r.provenance.photons / t, e, r) for k, (t, e, r) in best.items()}
+        rows.append((name, to_1))
+    print(f"photons per run {args.photons}, best of {args.reps}, {args.threads} threads; s to 1% = t (e / 1%)^2\n")
+    print("| scene | planner's choice | analog (full model): photons/s, rel. error, s to 1% | weighted elastic: "
+          "photons/s, rel. error, s to 1% | planned run: s to 1% | planned vs full |")
+    print("|---|---|---|---|---|---|")
+    for name, to_1 in rows:
+        plan = to_1["planned"][3].plan
+        choice = plan.kernel + "".join(f"; {s.split(' (')[0]}" for s in plan.shortcuts if "kernel" not in s)
+        cells = []
+        for k in ("full", "weighted"):
+            if k in to_1:
+                t1, rate, e, _ = to_1[k]
+                cells.append(f"{rate:.3g}, {100 * e:.3g}%, {t1:.3g}")
+            else:
+                cells.append("(fluorescent)")
+        tp, tf = to_1["planned"][0], to_1["full"][0]
         gain = tf / tp if tp > 0 else float("inf")
-        print(f"| {name} | {plan} | {rf_:.3g} | {ef:.3g} | {rp_:.3g} | {ep:.3g} | {tf:.3g} | {tp:.3g} | "
-              f"{gain:.3g}x |")
+        print(f"| {name} | {choice} | {cells[0]} | {cells[1]} | {tp:.3g} | {gain:.3g}x |")
 
 
 if __name__ == "__main__":

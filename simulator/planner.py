@@ -7,9 +7,12 @@ scene is computed, never what it means; each is tested against the full model (t
 Decisions
 ---------
 * **Fluorescence** is modelled when a fluorophore with a non-zero quantum yield absorbs at a source wavelength
-  (and ``max_fluorescence_events`` is not 0). Otherwise the run is elastic, and (unless the scene has a camera,
-  whose images count photons, or ``shortcuts`` is false) it runs on the weighted elastic kernel
-  (:mod:`simulator.kernels.elastic`): absorption is carried as the packet's weight instead of ending it.
+  (and ``max_fluorescence_events`` is not 0). Otherwise the run is elastic, and where the medium does not scatter
+  (unless the scene has a camera, whose images count photons, or ``shortcuts`` is false, or ``elastic_kernel``
+  says otherwise) it runs on the weighted elastic kernel (:mod:`simulator.kernels.elastic`): absorption is
+  carried as the packet's weight instead of ending it. In scattering media that kernel measured 0.05x-1.0x the
+  analog one's speed to a given error (bench/shortcuts.py), so there it runs only when ``elastic_kernel`` is
+  ``"weighted"``.
 * **Scattering** is modelled where mu_s > 0 at a used wavelength. Without it, on the weighted elastic kernel,
   every flight is an exact Beer-Lambert flight to the next surface: the weight transmitted is ``exp(-mu_a L)``,
   with no sampling of where light is absorbed. (With fluorescence the analog kernel samples the absorption
@@ -132,19 +135,25 @@ def plan_scene(scene, ki) -> tuple[Plan, dict]:
         items.append(PlanItem(effect="fluorescence", modelled=False, reason=f"elastic run: {why}",
                               left_out_estimate=0.0))
     kernel = "analog"
+    scattering = bool(np.any(ki.mu_s > 0))
     if not fluorescence and scene.estimator == "forward":
         if not scene.shortcuts:
             why_not = "shortcuts is false"
         elif ki.cam_pos.shape[0]:
             why_not = "the scene has a camera (its images count analog photons)"
+        elif scene.elastic_kernel == "analog":
+            why_not = "elastic_kernel is 'analog' (the scene's choice)"
+        elif scene.elastic_kernel == "auto" and scattering:
+            why_not = ("the medium scatters: there the weighted kernel measured 0.05x to 1.0x the analog kernel's "
+                       "speed to a given error (bench/shortcuts.py); elastic_kernel 'weighted' forces it")
         else:
             why_not = None
             kernel = "weighted_elastic"
-            shortcuts.append("weighted elastic kernel (absorption as weight, roulette; nothing fluoresces)")
+            why = "elastic_kernel is 'weighted'" if scene.elastic_kernel == "weighted" else "nothing fluoresces"
+            shortcuts.append(f"weighted elastic kernel (absorption as weight, roulette; {why})")
         if why_not:
             items.append(PlanItem(effect="weighted elastic kernel", modelled=False,
                                   reason=f"analog kernel: {why_not}", left_out_estimate=0.0))
-    scattering = bool(np.any(ki.mu_s > 0))
     if scattering:
         reason = "mu_s > 0 at used wavelengths"
     elif kernel == "weighted_elastic":

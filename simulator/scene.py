@@ -537,8 +537,15 @@ class Scene(StrictModel):
     ``max_fluorescence_events: 1``, and a detector aperture on a slab)."""
     shortcuts: bool = True
     """Let the planner (simulator/planner.py) compute the scene more cheaply where that changes nothing but the
-    noise: the weighted elastic kernel when nothing fluoresces, one fluorescence event when cascades are negligible
-    at the target error. ``false`` runs the full analog model (what the shortcuts are tested against)."""
+    noise: the weighted elastic kernel's exact Beer-Lambert flights when nothing fluoresces in a clear medium, one
+    fluorescence event when cascades are negligible at the target error. ``false`` runs the full analog model
+    (what the shortcuts are tested against)."""
+    elastic_kernel: Literal["auto", "analog", "weighted"] = "auto"
+    """Kernel of a scene in which nothing fluoresces (ignored otherwise): ``"auto"`` lets the planner choose (the
+    weighted kernel in clear media, where it is exact and 50x to 1e6x faster to a given error; the analog one in
+    scattering media, where the weighted one measured 0.05x to 1.0x its speed: bench/shortcuts.py);
+    ``"weighted"`` forces absorption weighting (for signals the analog kernel rarely sees, such as transmission
+    through a thick absorbing sample); ``"analog"`` forces the analog kernel."""
     records_used: list[dict[str, Any]] = []
     """Database records behind the scene's spectra (filled in by :mod:`simulator.resolve`)."""
 

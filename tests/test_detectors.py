@@ -300,7 +300,8 @@ def test_slab_whole_face_detectors_equal_ledger_weighted_kernel():
                            {"name": "bottom_huge_aperture", "face": "bottom", "aperture_radius_cm": 1e6},
                            {"name": "bottom_small", "face": "bottom", "aperture_radius_cm": 0.1,
                             "acceptance_half_angle_deg": 20.0}],
-             "spectral_grid": {"start_nm": 400.0, "stop_nm": 700.0, "step_nm": 5.0}, "photons": n, "seed": 4}
+             "spectral_grid": {"start_nm": 400.0, "stop_nm": 700.0, "step_nm": 5.0}, "photons": n, "seed": 4,
+             "elastic_kernel": "weighted"}
     r = simulate(scene)
     assert r.plan.kernel == "weighted_elastic"
     led = r.ledger

@@ -302,6 +302,9 @@ def scenes(draw, *, kind: str | None = None, source_face: str | None = None, est
         scene["photons"] = draw(st.integers(200, 400) if fluorescent else st.integers(200, 2000))
         scene["max_interactions_per_photon"] = int(draw(log_uniform(10, 2000)))
         scene["max_fluorescence_events"] = draw(st.sampled_from([None, 1, 3, 0]))
+        # the weighted elastic kernel where nothing fluoresces: the planner's choice in clear media, forced here
+        # in a third of the examples (it is the user's choice in scattering media)
+        scene["elastic_kernel"] = draw(st.sampled_from(["auto", "auto", "weighted"]))
     return scene
 
 
@@ -558,7 +561,8 @@ def test_mirrored_cuvette_gives_the_mirrored_result(scene):
     n = scene["photons"]
     for key, (x, ex) in sa.items():
         y, ey = sb[key]
-        binomial = scene["estimator"] == "forward" and not key.endswith(("absorbed", "emitted"))
+        # (on the weighted elastic kernel a packet adds w in [0, 1]: its variance is at most the binomial one)
+        binomial = scene["estimator"] == "forward" and not key.endswith(("absorbed", "emitted", "roulette"))
         if binomial:  # two binomial fractions of n photons each: the pooled error under "equal"
             p = 0.5 * (x + y)
             sigma = math.sqrt(max(p * (1.0 - p), 0.0) * 2.0 / n)

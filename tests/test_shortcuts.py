@@ -1,5 +1,6 @@
 """The planner's kernel shortcut (issue 7, item 2): the weighted elastic kernel against the full analog model, and
-its exact Beer-Lambert flights in clear media.
+its exact Beer-Lambert flights in clear media. The planner runs it on its own in clear media; the scattering
+scenes here force it (``elastic_kernel: "weighted"``), which is how a user asks for it there.
 
 Every comparison runs the analog kernel (``shortcuts: false``) and the weighted elastic kernel on the same scene
 with different seeds (independent estimates) and asks |weighted - analog| < 4 sqrt(se_w^2 + se_a^2) for each
@@ -27,8 +28,9 @@ MCML = {"geometry": {"kind": "slab", "thickness_cm": 0.02, "n_medium": 1.0},
         "spectral_grid": {"start_nm": 500, "stop_nm": 500, "step_nm": 1}, "chunk_photons": 4096}
 
 LAMP = {"kind": "pencil", "spectrum": {"wavelength_nm": [450.0, 550.0, 650.0], "values": [0.5, 1.0, 0.3]}}
+WEIGHTED = {"elastic_kernel": "weighted"}
 SCENES = {
-    "mcml_slab": MCML,
+    "mcml_slab": {**MCML, **WEIGHTED},
     "slab_with_slides_oblique_beam": {
         "geometry": {"kind": "slab", "thickness_cm": 0.1, "n_medium": 1.4, "n_below": 1.2,
                      "slides": {"thickness_cm": 0.1, "n": 1.52}},
@@ -36,7 +38,7 @@ SCENES = {
         "source": {"kind": "beam", "radius_cm": 0.05, "wavelength_nm": 500.0, "direction": [0.3, 0.0, 1.0]},
         "detectors": [{"name": "top", "face": "top"}, {"name": "small", "face": "bottom", "aperture_radius_cm": 0.2,
                                                        "acceptance_half_angle_deg": 30.0}],
-        "spectral_grid": {"start_nm": 500, "stop_nm": 500, "step_nm": 1}, "chunk_photons": 4096},
+        "spectral_grid": {"start_nm": 500, "stop_nm": 500, "step_nm": 1}, "chunk_photons": 4096, **WEIGHTED},
     # a glass cuvette of a turbid, coloured liquid lit by a lamp: wavelength-dependent absorption and scattering,
     # a non-emitting dye (quantum yield 0) whose absorbed share is tallied
     "cuvette_lamp_dye_qy0": {
@@ -53,8 +55,9 @@ SCENES = {
         "source": LAMP,
         "detectors": [{"name": "side", "face": "+y"}, {"name": "through", "face": "+x", "aperture_radius_cm": 0.3},
                       {"name": "back", "face": "-x", "acceptance_half_angle_deg": 45.0}],
-        "spectral_grid": {"start_nm": 450, "stop_nm": 650, "step_nm": 20}, "chunk_photons": 4096},
-    # clear: exact Beer-Lambert flights on the weighted kernel; Fresnel at four interfaces, guided light in the walls
+        "spectral_grid": {"start_nm": 450, "stop_nm": 650, "step_nm": 20}, "chunk_photons": 4096, **WEIGHTED},
+    # clear: exact Beer-Lambert flights on the weighted kernel (the planner's own choice); Fresnel at four
+    # interfaces, guided light in the walls
     "clear_cuvette_lamp": {
         "geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 1.0], "wall_thickness_cm": 0.1,
                      "n_wall": 1.5, "n_medium": 1.33},
@@ -96,7 +99,7 @@ def test_weighted_elastic_kernel_meets_the_analog_model(name):
 
 
 def test_weighted_kernel_meets_van_de_hulst():
-    r = simulate(MCML, photons=200_000, seed=3)
+    r = simulate({**MCML, **WEIGHTED}, photons=200_000, seed=3)
     assert r.plan.kernel == "weighted_elastic"
     for det, ref in (("R", 0.09739), ("T", 0.66096)):
         d = r.detectors[det]
@@ -151,9 +154,14 @@ def test_roulette_is_unbiased_where_it_plays_often():
              "source": {"kind": "pencil", "wavelength_nm": 500.0},
              "detectors": [{"name": "R", "face": "top"}],
              "spectral_grid": {"start_nm": 500, "stop_nm": 500, "step_nm": 1}, "chunk_photons": 4096}
-    fast = simulate(scene, photons=100_000, seed=5)
-    full = simulate({**scene, "shortcuts": False}, photons=100_000, seed=6)
+    fast = simulate({**scene, **WEIGHTED}, photons=100_000, seed=5)
+    full = simulate(scene, photons=100_000, seed=6)
+    assert full.plan.kernel == "analog"  # the planner's choice in a scattering medium
     assert fast.work["roulette_ends_per_photon"] > 0.5
+    # and ends them: in an infinite medium of albedo-equivalent mu_a = mu_s a packet needs ~9.2 flights to fall
+    # below 1e-4 (E[log w] = -mu_a / mu_s per flight) and ~10.5 with the roulette survivors (a 2e4-packet
+    # simulation of that rule alone); escapes only shorten it
+    assert fast.work["scatterings_per_photon"] < 12.0
     assert abs(fast.ledger["roulette"]) <= N_SIGMA * fast.ledger_stderr["roulette"]
     assert fast.ledger_stderr["roulette"] > 0
     _agree(full.detectors["R"].total, full.detectors["R"].total_stderr, fast.detectors["R"].total,
@@ -168,16 +176,29 @@ def test_weighted_kernel_is_bit_identical_at_any_thread_count():
 
 
 def test_plan_reports_the_kernel_and_why():
-    cam = copy.deepcopy(MCML)
+    def reason(r):
+        return {i.effect: i for i in r.plan.items}["weighted elastic kernel"].reason
+
+    cam = copy.deepcopy({**MCML, **WEIGHTED})
     cam["detectors"].append({"kind": "camera", "name": "cam", "position_cm": [0.0, 0.0, -3.0],
                              "look_at_cm": [0.0, 0.0, 0.0], "pixels": [8, 8], "fov_deg": 30.0})
     r = simulate(cam, photons=2000)
-    assert r.plan.kernel == "analog"
-    item = {i.effect: i for i in r.plan.items}["weighted elastic kernel"]
-    assert "camera" in item.reason
-    r = simulate({**MCML, "shortcuts": False}, photons=2000)
-    assert r.plan.kernel == "analog" and "shortcuts is false" in {i.effect: i for i in r.plan.items}[
-        "weighted elastic kernel"].reason
-    r = simulate(MCML, photons=2000)
+    assert r.plan.kernel == "analog" and "camera" in reason(r)
+    r = simulate({**MCML, **WEIGHTED, "shortcuts": False}, photons=2000)
+    assert r.plan.kernel == "analog" and "shortcuts is false" in reason(r)
+    r = simulate(MCML, photons=2000)  # auto, scattering: analog, and the plan says why
+    assert r.plan.kernel == "analog" and "the medium scatters" in reason(r) and r.ledger["roulette"] == 0.0
+    r = simulate({**MCML, **WEIGHTED}, photons=2000)
     assert r.plan.kernel == "weighted_elastic" and any("weighted elastic" in s for s in r.plan.shortcuts)
-    assert r.ledger_stderr["roulette"] >= 0.0
+    clear = {**MCML, "medium": {"absorption_per_cm": 10.0}}
+    r = simulate(clear, photons=2000)
+    assert r.plan.kernel == "weighted_elastic" and "nothing fluoresces" in r.plan.shortcuts[0]
+    r = simulate({**clear, "elastic_kernel": "analog"}, photons=2000)
+    assert r.plan.kernel == "analog" and "the scene's choice" in reason(r)
+    # fluorescence needs the analog kernel whatever elastic_kernel says
+    dye = {"name": "dye", "concentration_M": 1e-5, "quantum_yield": 0.5,
+           "extinction": {"wavelength_nm": [400.0, 600.0], "per_M_per_cm": [1e4, 1e4]},
+           "emission": {"wavelength_nm": [500.0, 550.0, 600.0], "relative": [0.0, 1.0, 0.0]}}
+    r = simulate({**clear, **WEIGHTED, "medium": {"fluorophores": [dye]},
+                  "spectral_grid": {"start_nm": 450, "stop_nm": 600, "step_nm": 10}}, photons=2000)
+    assert r.plan.kernel == "analog"

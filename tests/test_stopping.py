@@ -25,7 +25,7 @@ MCML = {"geometry": {"kind": "slab", "thickness_cm": 0.02, "n_medium": 1.0},
 
 
 def test_target_is_reached_without_running_much_longer_than_needed():
-    r = simulate({**MCML, "target_relative_error": 0.01, "shortcuts": False}, seed=1)  # analog: binomial counts
+    r = simulate({**MCML, "target_relative_error": 0.01}, seed=1)  # analog (planner's choice): binomial counts
     assert r.plan.kernel == "analog"
     s = r.stopping
     assert s.reason == "target_reached" and s.target_relative_error == 0.01
@@ -36,8 +36,8 @@ def test_target_is_reached_without_running_much_longer_than_needed():
     assert r.provenance.photons == s.photons
     d = r.detectors["R"]
     assert d.total_stderr / d.total == pytest.approx(s.relative_error, rel=1e-12)
-    # the weighted elastic kernel (the default here) has a smaller variance per photon: it stops sooner
-    w = simulate({**MCML, "target_relative_error": 0.01}, seed=1)
+    # the weighted elastic kernel has a smaller variance per photon: it stops sooner
+    w = simulate({**MCML, "target_relative_error": 0.01, "elastic_kernel": "weighted"}, seed=1)
     assert w.plan.kernel == "weighted_elastic" and w.stopping.reason == "target_reached"
     assert w.stopping.relative_error <= 0.01 and w.stopping.photons < s.photons
 

@@ -56,7 +56,8 @@ ROULETTE_THRESHOLD = 1e-4
 """Weight below which a packet plays roulette (MCML's value)."""
 ROULETTE_SURVIVAL = 0.1
 """Probability of surviving roulette (MCML's value)."""
-KILLED = -2
+KILLED = N_FATES + 1
+"""Internal fate of a packet ended by roulette (its weight is in the roulette entry)."""
 # work counters
 W_SCATTERINGS = 0
 W_INTERFACES = 1
@@ -156,6 +157,7 @@ def _trace_weighted(ki, state, n_photons, entries, entries_sq, energy, energy_sq
                         weight = survived
                         if weight == 0.0:
                             fate = KILLED
+                            break
                     continue
                 if axis < 0 or t_b == math.inf:
                     fate = TRUNCATED  # travelling parallel to an infinite slab with nothing to stop it
@@ -177,6 +179,7 @@ def _trace_weighted(ki, state, n_photons, entries, entries_sq, energy, energy_sq
                     weight = survived
                     if weight == 0.0:
                         fate = KILLED
+                        break
             else:
                 step, face = glass_step(p, d, state, inner_lo, inner_hi, outer_lo, outer_hi, ki.n_wall,
                                         ki.n_medium, n_out)
