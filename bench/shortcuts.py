@@ -16,7 +16,7 @@ import time
 
 os.environ.setdefault("FLUOROSIM_DATABASE_URL", "sqlite:////tmp/fluorosim_bench_shortcuts.db")
 
-from simulator import simulate, warmup  # noqa: E402
+from simulator import simulate, warmup
 
 POINT = {"spectral_grid": {"start_nm": 500, "stop_nm": 500, "step_nm": 1}, "chunk_photons": 8192}
 CUVETTE = {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 1.0], "wall_thickness_cm": 0.1, "n_wall": 1.5,
@@ -49,12 +49,15 @@ CASES = [
         **POINT, "geometry": CUVETTE, "medium": {"absorption_per_cm": 11.51293},
         "source": {"kind": "beam", "radius_cm": 0.1, "wavelength_nm": 500.0},
         "detectors": [{"name": "through", "face": "+x"}]}),
-    ("dilute dye cuvette, 1e-6 M, 1% target (cascade shortcut)", "fluorescence", {
-        "geometry": CUVETTE, "medium": {"scattering_per_cm": 20.0, "anisotropy": 0.7, "fluorophores": [DYE]},
+    # the planner drops cascades only where their estimated share is below 1/4 of the target error, so the work
+    # it saves is at most about that share: expect no measurable gain (the cascades are what it leaves out)
+    ("dilute dye cuvette, 1e-9 M, 1% fluorescence target (cascade shortcut)", "fluorescence", {
+        "geometry": CUVETTE, "medium": {"scattering_per_cm": 20.0, "anisotropy": 0.7,
+                                        "fluorophores": [{**DYE, "concentration_M": 1e-9}]},
         "source": {"kind": "pencil", "wavelength_nm": 488.0},
         "detectors": [{"name": "side", "face": "+y"}, {"name": "front", "face": "-x"}],
         "spectral_grid": {"start_nm": 480, "stop_nm": 600, "step_nm": 5}, "chunk_photons": 8192,
-        "target_relative_error": 0.01}),
+        "target_relative_error": 0.01, "target": {"signal": "fluorescence"}}),
 ]
 
 
@@ -84,7 +87,7 @@ def main() -> None:
     for name, signal, scene in CASES:
         adaptive = "target_relative_error" in scene
         fixed = {k: v for k, v in scene.items() if k != "target_relative_error"}
-        # the cascade shortcut needs the target error (the planned run then stops at it, capped at --photons)
+        # the cascade shortcut needs the target error (here out of reach: the planned run goes to --photons)
         variants = {"full": {**fixed, "shortcuts": False}, "planned": scene if adaptive else fixed}
         if not adaptive:  # elastic scenes: also the weighted kernel forced
             variants["weighted"] = {**fixed, "elastic_kernel": "weighted"}

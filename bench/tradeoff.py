@@ -9,7 +9,7 @@ Setups
 ------
 * MCML slab (van de Hulst's tables, as in tests/test_slab_adding_doubling.py): the diffuse reflectance,
   reference 0.09739 (exact to its 5 decimals). Forward only (it has no fluorescence), on the analog kernel
-  (``shortcuts: false``) and on the weighted elastic kernel the planner chooses.
+  (the planner's choice in a scattering medium) and on the weighted elastic kernel (``elastic_kernel: weighted``).
 * The paper's EGFP cuvette (``fluorosim reproduce abdellah2017``'s scene at 0.06 mol/L in Intralipid): the side
   detector's fluorescence, single fluorescence event (so both estimators estimate the same quantity); reference
   a long forward run (``--reference-photons``), whose own error is printed and subtracted in quadrature.
@@ -95,7 +95,7 @@ def main() -> None:
     a = ap.parse_args()
     warmup()
     # setup: (scene, variants (label, scene changes), first N, reference run (estimator, N) or None)
-    setups = {"MCML slab": (MCML, (("forward, analog", {"shortcuts": False}), ("forward, weighted elastic", {})),
+    setups = {"MCML slab": (MCML, (("forward, analog", {}), ("forward, weighted elastic", {"elastic_kernel": "weighted"})),
                             10_000, None),
               "paper EGFP cuvette": (paper_egfp(), (("forward", {}),
                                                     ("path_fluorescence", {"estimator": "path_fluorescence"})),

@@ -34,6 +34,15 @@ def serve(
         lines = [f"FLUOROSIM_{line.split(':', 1)[0].upper()}:{line.split(':', 1)[1]}" if ":" in line else line
                  for line in format_validation_error(exc)]
         fail("invalid service settings (FLUOROSIM_* environment variables):", lines)
+    if settings.dask_scheduler:
+        from rich.markup import escape
+
+        from simulator.runners import INSTALL_HINT
+
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            fail(escape(f"FLUOROSIM_DASK_SCHEDULER is set ({settings.dask_scheduler}), but {INSTALL_HINT}"))
     import uvicorn
 
     from .app import create_app

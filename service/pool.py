@@ -40,6 +40,8 @@ class WorkerPool:
         self.ready_queue = self.ctx.Queue()
         self.procs: dict[int, mp.process.BaseProcess] = {}
         self.warm: dict[int, float] = {}
+        self.problems: dict[int, str] = {}
+        """Why a worker is not ready yet, by worker index (e.g. its Dask scheduler is out of reach)."""
         self.started_ready = settings.workers == 0
         """Every worker of the first generation has warmed up (stays True once reached)."""
         self.restarts = 0
@@ -90,7 +92,13 @@ class WorkerPool:
                 p = self.procs.get(index)
                 if p is not None and p.pid == pid:
                     self.warm[index] = float(seconds)
+                    self.problems.pop(index, None)
                     log.info("worker %d (pid %d) ready after %.1f s warm-up", index, pid, seconds)
+            elif msg and msg[0] == "unavailable":  # the worker cannot reach what it needs yet (a Dask cluster)
+                _, index, pid, reason = msg
+                p = self.procs.get(index)
+                if p is not None and p.pid == pid:
+                    self.problems[index] = str(reason)
         if not self.started_ready and len(self.warm) >= self.settings.workers:
             self.started_ready = True
 

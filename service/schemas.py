@@ -60,6 +60,9 @@ class ReadyPublic(BaseModel):
     """Seconds each ready worker took to warm up."""
     recovered: dict[str, int]
     """What the start found left running by a previous process: re-queued, failed, cancelled."""
+    problems: list[str] = []
+    """Why workers are not ready, where they know (e.g. the Dask scheduler of ``FLUOROSIM_DASK_SCHEDULER`` does not
+    answer; the workers keep retrying)."""
 
 
 # ---------------------------------------------------------------------------------------------- dyes

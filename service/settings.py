@@ -70,6 +70,9 @@ class Settings(BaseSettings):
         Address of a Dask scheduler (``FLUOROSIM_DASK_SCHEDULER=tcp://HOST:PORT``; needs ``fluorosim[dask]``):
         each worker process then runs its jobs' chunks (and a calibration's simulations) on that cluster instead of
         its own threads. Results do not depend on it.
+    cluster_retry_s : float
+        While the Dask scheduler does not answer, each worker retries this often (and ``GET /ready`` says why it is
+        not ready) instead of failing.
     """
 
     model_config = SettingsConfigDict(env_prefix="FLUOROSIM_", extra="ignore")
@@ -92,6 +95,7 @@ class Settings(BaseSettings):
     max_job_seconds: Annotated[float, Field(gt=0)] = 3600.0
     max_resample_points: Annotated[int, Field(ge=2)] = 100_000
     dask_scheduler: str | None = None
+    cluster_retry_s: Annotated[float, Field(gt=0, le=3600)] = 5.0
 
     @field_validator("max_photons", "max_calibration_photons", mode="before")
     @classmethod

@@ -161,6 +161,25 @@ def run_one(store, claimed, worker: str, parent_pid: int, settings, runner=None)
     return "succeeded" if ok else "dropped"
 
 
+def _connect_cluster(settings, index: int, ready_queue, parent_pid: int):
+    """Connect to ``FLUOROSIM_DASK_SCHEDULER``, retrying every ``cluster_retry_s`` while the scheduler is out of
+    reach; each failure is reported to the pool (``GET /ready`` shows it) instead of ending the process, which the
+    pool would only restart. Returns the runner, or None when the service has stopped meanwhile."""
+    from simulator.runners import RunnerUnavailable, resolve_runner
+
+    while os.getppid() == parent_pid:
+        try:
+            return resolve_runner(settings.dask_scheduler)[0]
+        except RunnerUnavailable as exc:  # dask.distributed is not installed: say so (it will not appear by itself)
+            reason = str(exc)
+        except Exception as exc:  # noqa: BLE001 - no scheduler answered, or it refused the connection
+            reason = f"no Dask scheduler answered at {settings.dask_scheduler} ({type(exc).__name__}: {exc})"
+        ready_queue.put(("unavailable", index, os.getpid(), reason))
+        logging.getLogger("fluorosim.worker").warning("%s; retrying in %.0f s", reason, settings.cluster_retry_s)
+        time.sleep(settings.cluster_retry_s)
+    return None
+
+
 def worker_main(index: int, settings_json: str, ready_queue, wake, parent_pid: int) -> None:
     """Entry point of a worker process (see the module docstring)."""
     _die_with_parent()
@@ -187,9 +206,9 @@ def worker_main(index: int, settings_json: str, ready_queue, wake, parent_pid: i
     name = worker_name(index)
     runner = None
     if settings.dask_scheduler:
-        from simulator.runners import resolve_runner
-
-        runner = resolve_runner(settings.dask_scheduler)[0]  # RunnerUnavailable names the extra to install
+        runner = _connect_cluster(settings, index, ready_queue, parent_pid)
+        if runner is None:
+            return  # the service stopped while the cluster was out of reach
     seconds = warm_up() if settings.warmup else 0.0
     ready_queue.put(("ready", index, os.getpid(), seconds))
     while os.getppid() == parent_pid:

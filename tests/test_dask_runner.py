@@ -268,3 +268,38 @@ def test_without_distributed_local_runs_work_and_a_cluster_names_the_extra(monke
     out = res.output
     assert "pip install 'fluorosim[dask]'" in out and "Traceback" not in out
     assert res.exception is None or isinstance(res.exception, SystemExit)
+
+
+def test_service_workers_say_why_they_are_not_ready_while_the_scheduler_is_out_of_reach(tmp_path):
+    """A worker whose FLUOROSIM_DASK_SCHEDULER does not answer keeps retrying (it is not restarted in a loop) and
+    ``GET /ready`` is 503 with the reason; a served job would wait for it."""
+    from fastapi.testclient import TestClient
+    from service_support import make_settings
+
+    from service.app import create_app
+
+    settings = make_settings(tmp_path, workers=1, dask_scheduler="tcp://127.0.0.1:1", cluster_retry_s=0.2)
+    with TestClient(create_app(settings)) as c:
+        t0 = time.monotonic()
+        while not (body := c.get("/ready").json())["problems"] and time.monotonic() - t0 < 60:
+            time.sleep(0.1)
+        r = c.get("/ready")
+        assert r.status_code == 503 and r.json()["status"] == "starting"
+        assert "no Dask scheduler answered at tcp://127.0.0.1:1" in body["problems"][0], body
+        pid = c.app.state.service.pool.procs[0].pid
+        time.sleep(1.0)  # several retries later, the same process
+        assert c.app.state.service.pool.procs[0].pid == pid and c.app.state.service.pool.restarts == 0
+
+
+def test_serve_refuses_a_scheduler_without_distributed(monkeypatch, tmp_path):
+    from typer.testing import CliRunner
+
+    from simulator.cli import app
+
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    monkeypatch.setenv("FLUOROSIM_DASK_SCHEDULER", "tcp://127.0.0.1:8786")
+    monkeypatch.setenv("FLUOROSIM_DATABASE_URL", f"sqlite:///{tmp_path / 'db.sqlite'}")
+    res = CliRunner().invoke(app, ["serve", "--workers", "0"])
+    assert res.exit_code == 2, res.output
+    assert "FLUOROSIM_DASK_SCHEDULER" in res.output and "pip install 'fluorosim[dask]'" in res.output
+    assert "Traceback" not in res.output

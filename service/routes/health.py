@@ -20,8 +20,10 @@ def health() -> HealthPublic:
 
 
 @router.get("/ready", response_model=ReadyPublic,
-            responses={503: {"model": ReadyPublic, "description": "Starting: the database is being migrated or "
-                                                                  "the workers are warming up (`Retry-After`)."}})
+            responses={503: {"model": ReadyPublic, "description": "Starting: the database is being migrated, the "
+                                                                  "workers are warming up, or they cannot reach "
+                                                                  "their Dask cluster yet (`problems`; "
+                                                                  "`Retry-After`)."}})
 def ready(state: StateDep):
     """200 once the database is migrated and every worker has compiled (or loaded) the kernels; 503 before."""
     pool = state.pool
@@ -29,7 +31,8 @@ def ready(state: StateDep):
         status="ready" if state.ready else "starting", database=state.db_ready,
         kernels=bool(pool is not None and pool.started_ready), workers=state.settings.workers,
         workers_ready=pool.workers_ready if pool is not None else 0,
-        warmup_s=sorted(pool.warm.values()) if pool is not None else [], recovered=state.recovered)
+        warmup_s=sorted(pool.warm.values()) if pool is not None else [], recovered=state.recovered,
+        problems=[f"worker {i}: {why}" for i, why in sorted(pool.problems.items())] if pool is not None else [])
     if state.ready:
         return body
     return JSONResponse(body.model_dump(mode="json"), status_code=503,

@@ -14,10 +14,15 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..runners import PER_CHUNK, LocalRunner, Runner
+from ..seeding import chunk_states
 from ..stopping import StoppingRule
 
 BATCH_SECONDS = 1.0
 """Target duration of one kernel call: the granularity of progress reports and cancellation."""
+
+MAX_BATCH_BYTES = 64 * 2**20
+"""Cap on the per-chunk tallies one kernel call may allocate."""
 
 
 def chunk_range(first: int, end: int, photons: int, chunk_photons: int) -> np.ndarray:
@@ -77,3 +82,25 @@ def run_batches(*, photons: int, chunk_photons: int, threads: int, max_batch: in
         reason = "target_reached" if rule.target is not None and err <= rule.target else "photon_cap"
     return {"reason": reason, "relative_error": err if math.isfinite(err) else None, "photons": done_photons, "photon_cap": photons,
             "checkpoints": checkpoints}
+
+
+def run_photon_chunks(kernel: Callable, ki, tally, *, photons: int, seed: int, chunk_photons: int, threads: int,
+                      bytes_per_chunk: int, error: Callable[[], float], rule: StoppingRule | None,
+                      batch_chunks: int | None, progress: Callable[[int, int], None] | None,
+                      runner: Runner | None) -> None:
+    """Run a photon kernel ``kernel(ki, states, sizes)`` over the chunks of a run, adding to ``tally`` in chunk order.
+
+    Batches start at four chunks per thread and grow (up to 64 per thread, and within :data:`MAX_BATCH_BYTES` of
+    ``bytes_per_chunk`` each) to last about a second; the stopping record is left in ``tally.stopping``.
+    """
+    max_batch = max(threads, min(64 * threads, MAX_BATCH_BYTES // bytes_per_chunk))
+    bound = (runner or LocalRunner(threads)).bind(kernel, ki, PER_CHUNK, PER_CHUNK)
+
+    def run_batch(first: int, n: np.ndarray) -> None:
+        states = chunk_states(seed, first, n.size)
+        for part, raw in bound.map(states, np.ascontiguousarray(n)):  # in chunk order
+            tally.add_chunks(raw, n[part])
+
+    tally.stopping = run_batches(photons=photons, chunk_photons=chunk_photons, threads=threads, max_batch=max_batch,
+                                 run_batch=run_batch, error=error, rule=rule, batch_chunks=batch_chunks,
+                                 progress=progress)

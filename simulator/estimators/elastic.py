@@ -17,18 +17,11 @@ import numpy as np
 
 from ..kernels import elastic as ek
 from ..lower import KernelInputs
-from ..result import LEDGER_KEYS, DetectorSpectrum, FluorophoreTally
-from ..runners import PER_CHUNK, LocalRunner, Runner
-from ..seeding import chunk_states
+from ..result import LEDGER_KEYS, DetectorSpectrum, FluorophoreTally, mean_stderr
+from ..runners import Runner
 from ..stopping import StoppingRule
-from .driver import run_batches
-from .forward import MAX_BATCH_BYTES, Progress
-
-
-def _stderr(s: np.ndarray, s2: np.ndarray, n: int) -> np.ndarray:
-    """Standard error of the mean of ``n`` per-packet values with sum ``s`` and sum of squares ``s2``."""
-    m = np.asarray(s, dtype=float) / n
-    return np.sqrt(np.maximum(np.asarray(s2, dtype=float) / n - m * m, 0.0) / max(n - 1, 1))
+from .driver import run_photon_chunks
+from .forward import Progress
 
 
 @dataclass
@@ -83,15 +76,15 @@ class WeightedTally:
         """Detected photons per launched photon per bin, their standard errors, and the band totals with theirs
         (a packet reaches at most one bin of a detector, so the squares of its band total are those of its bin)."""
         n = self.photons
-        return (self.det_w / n, _stderr(self.det_w, self.det_w2, n), self.det_w.sum(axis=1) / n,
-                _stderr(self.det_w.sum(axis=1), self.det_w2.sum(axis=1), n))
+        return (self.det_w / n, mean_stderr(self.det_w, self.det_w2, n), self.det_w.sum(axis=1) / n,
+                mean_stderr(self.det_w.sum(axis=1), self.det_w2.sum(axis=1), n))
 
     def ledgers(self) -> tuple[dict, dict, dict, dict]:
         """Photon and energy ledgers with standard errors (the analog estimator's keys, roulette measured)."""
         n = self.photons
         keys = (*LEDGER_KEYS, "roulette")
         frac = self.entries / n
-        err = _stderr(self.entries, self.entries_sq, n)
+        err = mean_stderr(self.entries, self.entries_sq, n)
         ledger = {k: float(frac[i]) for i, k in enumerate(keys)}
         ledger_se = {k: float(err[i]) for i, k in enumerate(keys)}
         ledger["fluorescence_escaped"], ledger_se["fluorescence_escaped"] = 0.0, 0.0
@@ -122,7 +115,7 @@ class WeightedTally:
     def fluorophore_tallies(self, names: list[str]) -> dict:
         """Absorbed photons per launched photon by each (non-emitting) fluorophore; emitted is 0."""
         n = self.photons
-        se = _stderr(self.fl_w, self.fl_w2, n)
+        se = mean_stderr(self.fl_w, self.fl_w2, n)
         return {name: FluorophoreTally(absorbed=float(self.fl_w[i] / n), absorbed_stderr=float(se[i]),
                                        emitted=0.0, emitted_stderr=0.0) for i, name in enumerate(names)}
 
@@ -157,19 +150,9 @@ def run_elastic(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int
     tally = WeightedTally(n_detectors=ki.det_face.shape[0], n_bins=ki.source_cdf.shape[0],
                           n_fluorophores=ki.quantum_yield.shape[0])
     bytes_per_chunk = 16 * max(1, ki.det_face.shape[0]) * ki.source_cdf.shape[0] + 1024
-    max_batch = max(threads, min(64 * threads, MAX_BATCH_BYTES // bytes_per_chunk))
-
-    kernel = (runner or LocalRunner(threads)).bind(ek.run_elastic_chunks, ki, PER_CHUNK, PER_CHUNK)
-
-    def run_batch(first: int, n: np.ndarray) -> None:
-        states = chunk_states(seed, first, n.size)
-        for part, raw in kernel.map(states, np.ascontiguousarray(n)):  # in chunk order
-            tally.add_chunks(raw, n[part])
-
-    tally.stopping = run_batches(photons=photons, chunk_photons=chunk_photons, threads=threads,
-                                 max_batch=max_batch, run_batch=run_batch,
-                                 error=lambda: elastic_error(tally, rule), rule=rule,
-                                 batch_chunks=batch_chunks, progress=progress)
+    run_photon_chunks(ek.run_elastic_chunks, ki, tally, photons=photons, seed=seed, chunk_photons=chunk_photons,
+                      threads=threads, bytes_per_chunk=bytes_per_chunk, error=lambda: elastic_error(tally, rule),
+                      rule=rule, batch_chunks=batch_chunks, progress=progress, runner=runner)
     return tally
 
 

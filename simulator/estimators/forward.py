@@ -14,19 +14,16 @@ import numpy as np
 from ..kernels.transport import run_chunks
 from ..lower import KernelInputs
 from ..result import Tally, binomial_stderr
-from ..runners import PER_CHUNK, LocalRunner, Runner
-from ..seeding import chunk_states
+from ..runners import Runner
 from ..stopping import StoppingRule
-from .driver import BATCH_SECONDS, run_batches
+from .driver import BATCH_SECONDS, MAX_BATCH_BYTES, run_photon_chunks
 
 Progress = Callable[[int, int], None]
 """Callback ``progress(photons_done, photons_total)``, called after every batch of chunks."""
 
-__all__ = ["BATCH_SECONDS", "Progress", "run_forward"]
+__all__ = ["BATCH_SECONDS", "MAX_BATCH_BYTES", "Progress", "run_forward"]
 
 
-MAX_BATCH_BYTES = 64 * 2**20
-"""Cap on the per-chunk detector tallies one kernel call may allocate."""
 
 
 def forward_error(tally: Tally, rule: StoppingRule | None) -> float:
@@ -68,17 +65,7 @@ def run_forward(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int
                   n_fluorophores=ki.quantum_yield.shape[0], camera_cells=cells)
     bytes_per_chunk = (16 * max(1, ki.det_face.shape[0]) * ki.source_cdf.shape[0] + 1024
                        + 8 * chunk_photons * ki.cam_pos.shape[0])
-    max_batch = max(threads, min(64 * threads, MAX_BATCH_BYTES // bytes_per_chunk))
-
-    kernel = (runner or LocalRunner(threads)).bind(run_chunks, ki, PER_CHUNK, PER_CHUNK)
-
-    def run_batch(first: int, n: np.ndarray) -> None:
-        states = chunk_states(seed, first, n.size)
-        for part, raw in kernel.map(states, np.ascontiguousarray(n)):  # in chunk order
-            tally.add_chunks(raw, n[part])
-
-    tally.stopping = run_batches(photons=photons, chunk_photons=chunk_photons, threads=threads,
-                                 max_batch=max_batch, run_batch=run_batch,
-                                 error=lambda: forward_error(tally, rule), rule=rule,
-                                 batch_chunks=batch_chunks, progress=progress)
+    run_photon_chunks(run_chunks, ki, tally, photons=photons, seed=seed, chunk_photons=chunk_photons,
+                      threads=threads, bytes_per_chunk=bytes_per_chunk, error=lambda: forward_error(tally, rule),
+                      rule=rule, batch_chunks=batch_chunks, progress=progress, runner=runner)
     return tally

@@ -30,10 +30,18 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .detectors import detector_sees
 from .flags import JIT, JIT_PARALLEL
 from .rng import next_uniform
 from .sampling import rotate_direction_cs, sample_cdf, sample_hg_cos
-from .steps import STEP_CROSSED, STEP_ESCAPED, STEP_LOST, glass_step, launch_source_photon, leave_medium
+from .steps import (
+    STEP_CROSSED,
+    STEP_ESCAPED,
+    STEP_LOST,
+    glass_step,
+    launch_source_photon,
+    leave_medium,
+)
 from .transport import (
     ABSORBED,
     ESCAPED_OTHER,
@@ -79,6 +87,14 @@ def roulette(weight, u):
     if weight > 0.0 and u < ROULETTE_SURVIVAL:
         return weight / ROULETTE_SURVIVAL
     return 0.0
+
+
+@njit(**JIT, inline="always")
+def _play_roulette(weight, v, state):
+    """Roulette with the next uniform of ``state``; the weight removed less the weight added goes to v[ROULETTE]."""
+    survived = roulette(weight, next_uniform(state))
+    v[ROULETTE] += weight - survived
+    return survived
 
 
 @njit(**JIT)
@@ -133,7 +149,7 @@ def _trace_weighted(ki, state, n_photons, entries, entries_sq, energy, energy_sq
                 else:
                     t_b, axis = _exit_distance(p, d, inner_lo, inner_hi)
                 s = -math.log(next_uniform(state)) / mu_s if mu_s > 0.0 else math.inf
-                flight = s if s < t_b else t_b
+                flight = min(t_b, s)
                 if mu_a > 0.0 and flight < math.inf:
                     lost = weight * -math.expm1(-mu_a * flight)
                     v[ABSORBED] += lost
@@ -152,9 +168,7 @@ def _trace_weighted(ki, state, n_photons, entries, entries_sq, energy, energy_sq
                     scattered = True
                     work[W_SCATTERINGS] += 1
                     if weight < ROULETTE_THRESHOLD:
-                        survived = roulette(weight, next_uniform(state))
-                        v[ROULETTE] += weight - survived
-                        weight = survived
+                        weight = _play_roulette(weight, v, state)
                         if weight == 0.0:
                             fate = KILLED
                             break
@@ -174,9 +188,7 @@ def _trace_weighted(ki, state, n_photons, entries, entries_sq, energy, energy_sq
                 if step == STEP_CROSSED:
                     region = REGION_WALL
                 elif weight < ROULETTE_THRESHOLD:  # reflected back into the medium
-                    survived = roulette(weight, next_uniform(state))
-                    v[ROULETTE] += weight - survived
-                    weight = survived
+                    weight = _play_roulette(weight, v, state)
                     if weight == 0.0:
                         fate = KILLED
                         break
@@ -211,16 +223,9 @@ def _trace_weighted(ki, state, n_photons, entries, entries_sq, energy, energy_sq
                 else:
                     fate = ESCAPED_OTHER
             v[fate] += weight
-            axis = face >> 1
             b = ki.out_bin[w]
             for k in range(nd):
-                if ki.det_face[k] != face:
-                    continue
-                r2 = 0.0
-                for a in range(3):
-                    if a != axis:
-                        r2 += (p[a] - ki.det_centre[k, a]) ** 2
-                if r2 <= ki.det_r2[k] and abs(d[axis]) >= ki.det_cos_min[k]:
+                if detector_sees(p, d, face, k, ki.det_face, ki.det_centre, ki.det_r2, ki.det_cos_min):
                     det_w[k, b] += weight
                     det_w2[k, b] += weight * weight
         for k in range(N_ENTRIES):

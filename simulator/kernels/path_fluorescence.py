@@ -25,6 +25,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .detectors import detector_sees
 from .flags import JIT, JIT_PARALLEL
 from .rng import next_uniform
 from .sampling import hg_pdf_cos, rotate_direction_cs, sample_cdf, sample_disk, sample_hg_cos, sample_isotropic
@@ -271,14 +272,7 @@ def _launch_from_detector(ki, k, p, d, state, sin2_max):
 @njit(**JIT)
 def _detected(ki, k, p, d, face):
     """Whether a photon leaving through ``face`` at p with direction d is inside detector k's aperture and cone."""
-    if ki.det_face[k] != face:
-        return False
-    axis = face >> 1
-    r2 = 0.0
-    for a in range(3):
-        if a != axis:
-            r2 += (p[a] - ki.det_centre[k, a]) ** 2
-    return r2 <= ki.det_r2[k] and abs(d[axis]) >= ki.det_cos_min[k]
+    return detector_sees(p, d, face, k, ki.det_face, ki.det_centre, ki.det_r2, ki.det_cos_min)
 
 
 @njit(**JIT)

@@ -78,5 +78,3 @@ def glass_step(p, d, state, inner_lo, inner_hi, outer_lo, outer_hi, n_wall, n_me
     if _interface(d, a_out, n_wall, n_out[face], state):
         return STEP_ESCAPED, face
     return STEP_REFLECTED, face
-
-

@@ -22,6 +22,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .detectors import detector_sees
 from .flags import JIT, JIT_PARALLEL
 from .rng import next_uniform
 from .sampling import (
@@ -354,16 +355,9 @@ def _trace_photons(ki, state, n_photons, fates, energy, energy_sq, energy_xy, la
                 energy[E_FLUORESCENCE_ESCAPED] += x
                 energy_sq[E_FLUORESCENCE_ESCAPED] += x * x
                 energy_xy[E_FLUORESCENCE_ESCAPED] += x * e0
-            axis = face >> 1
             b = ki.out_bin[w]
             for k in range(nd):
-                if ki.det_face[k] != face:
-                    continue
-                r2 = 0.0
-                for a in range(3):
-                    if a != axis:
-                        r2 += (p[a] - ki.det_centre[k, a]) ** 2
-                if r2 <= ki.det_r2[k] and abs(d[axis]) >= ki.det_cos_min[k]:
+                if detector_sees(p, d, face, k, ki.det_face, ki.det_centre, ki.det_r2, ki.det_cos_min):
                     det_count[k, b] += 1
                     if fluoresced:
                         det_fluor[k, last_emitter, b] += 1
