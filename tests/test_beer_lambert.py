@@ -17,9 +17,12 @@ plane interfaces, so each ledger fraction has a closed form:
 In the ledger, ``R_specular`` is light that never entered the medium (the first interface's reflection, or
 the front glass wall's multiple reflections), ``R_diffuse`` light that entered and came back out through the
 entry face, ``T_unscattered`` light leaving through the opposite face without scattering; ``T_diffuse`` must
-be 0. Ledger fractions are multinomial, with binomial standard error ``sqrt(p (1 - p) / (N - 1))``
-(:mod:`simulator.result`); the tests use the sigma of the EXACT fraction (the null hypothesis), so a
-category with no counts is still tested. Tolerance: 4 sigma. Seeds are fixed.
+be 0. On the analog kernel (``shortcuts: false``: the tests below but the last) ledger fractions are
+multinomial, with binomial standard error ``sqrt(p (1 - p) / (N - 1))`` (:mod:`simulator.result`); the tests use
+the sigma of the EXACT fraction (the null hypothesis), so a category with no counts is still tested. The planner
+runs these clear scenes on the weighted elastic kernel (exact Beer-Lambert weights; only the Fresnel choices are
+random): the last test checks it against the same closed forms with its own reported errors. Tolerance: 4 sigma.
+Seeds are fixed.
 """
 
 import math
@@ -97,7 +100,7 @@ def test_reference_formulas_agree():
 # ---------------------------------------------------------------------------------------------- helpers
 
 
-def _slab(mu_a, d_cm, n_medium, photons, seed, direction=None):
+def _slab(mu_a, d_cm, n_medium, photons, seed, direction=None, shortcuts=False):
     source = {"kind": "pencil", "wavelength_nm": 500}
     if direction is not None:
         source["direction"] = list(direction)
@@ -108,10 +111,11 @@ def _slab(mu_a, d_cm, n_medium, photons, seed, direction=None):
         "spectral_grid": {"start_nm": 500, "stop_nm": 500, "step_nm": 1},
         "photons": photons,
         "seed": seed,
+        "shortcuts": shortcuts,
     })
 
 
-def _cuvette(mu_a, inner_cm, wall_cm, n_wall, n_medium, photons, seed):
+def _cuvette(mu_a, inner_cm, wall_cm, n_wall, n_medium, photons, seed, shortcuts=False):
     return simulate({
         "geometry": {"kind": "cuvette", "inner_size_cm": list(inner_cm), "wall_thickness_cm": wall_cm,
                      "n_wall": n_wall, "n_medium": n_medium, "n_outside": 1.0},
@@ -120,6 +124,7 @@ def _cuvette(mu_a, inner_cm, wall_cm, n_wall, n_medium, photons, seed):
         "spectral_grid": {"start_nm": 500, "stop_nm": 500, "step_nm": 1},
         "photons": photons,
         "seed": seed,
+        "shortcuts": shortcuts,
     })
 
 
@@ -267,3 +272,57 @@ def test_oblique_incidence_on_absorbing_slab(theta_deg):
     _check(res, ("R_specular", "R_diffuse"), R_avg)
     _check(res, "T_unscattered", T_avg)
     _check(res, "absorbed", 1.0 - R_avg - T_avg)
+
+
+# ---------------------------------------------------------------------------------------------- (e) weighted kernel
+
+
+def _check_weighted(res, key, ref):
+    """|ledger[key] - ref| < 4 (reported se) + 1e-12 (rounding); a tuple of keys adds their errors (a bound)."""
+    keys = (key,) if isinstance(key, str) else key
+    got = sum(res.ledger[k] for k in keys)
+    se = sum(res.ledger_stderr[k] for k in keys)
+    assert abs(got - ref) < 4 * se + 1e-12, f"{'+'.join(keys)}: {got:.9g} vs exact {ref:.9g} (se {se:.2g})"
+    return (got - ref) / se if se > 0 else 0.0
+
+
+def test_weighted_kernel_meets_every_closed_form():
+    """The planner's kernel for these clear scenes (weighted elastic) against the same references, with 1e5 packets
+    and its own standard errors: the matched slabs are exact (no random choice is left), the others carry only the
+    Fresnel choices' noise."""
+    n_ph = 100_000
+    for tau in (2.0, 1e-6, 10.0):
+        res = _slab(tau / 0.5, 0.5, 1.0, n_ph, seed=201, shortcuts=True)
+        assert res.plan.kernel == "weighted_elastic"
+        _check_conservation(res)
+        assert res.ledger["T_unscattered"] == pytest.approx(math.exp(-tau), rel=1e-12)
+        assert res.ledger["absorbed"] == pytest.approx(-math.expm1(-tau), rel=1e-9)
+    R, T = plate(0.04, math.exp(-1.0))
+    res = _slab(1.0, 1.0, 1.5, n_ph, seed=202, shortcuts=True)
+    _check_conservation(res)
+    for key, ref in (("R_specular", 0.04), ("R_diffuse", R - 0.04), ("T_unscattered", T), ("absorbed", 1 - R - T)):
+        _check_weighted(res, key, ref)
+    r = ((1.33 - 1) / 2.33) ** 2
+    R, T = plate(r, math.exp(-0.7))
+    res = _cuvette(0.7, (1.0, 1.0, 1.0), 0.0, 1.5, 1.33, n_ph, seed=203, shortcuts=True)
+    _check_conservation(res)
+    for key, ref in (("R_specular", r), ("R_diffuse", R - r), ("T_unscattered", T)):
+        _check_weighted(res, key, ref)
+    r_ag, r_gm = (0.5 / 2.5) ** 2, (0.17 / 2.83) ** 2
+    front = stack(interface(r_ag), interface(r_gm))
+    R, T, _, _ = stack(interface(r_ag), interface(r_gm), bulk(math.exp(-0.7)), interface(r_gm), interface(r_ag))
+    res = _cuvette(0.7, (1.0, 1.0, 1.0), 0.1, 1.5, 1.33, n_ph, seed=204, shortcuts=True)
+    _check_conservation(res)
+    for key, ref in (("R_specular", front[0]), ("R_diffuse", R - front[0]), ("T_unscattered", T),
+                     ("absorbed", 1 - R - T)):
+        _check_weighted(res, key, ref)
+    for theta_deg in (30.0, 60.0):
+        th = math.radians(theta_deg)
+        th_t = math.asin(math.sin(th) / 1.5)
+        rs, rp = fresnel_sp(1.0, 1.5, th)
+        r_avg = 0.5 * (rs + rp)
+        R_avg, T_avg = plate(r_avg, math.exp(-0.5 / math.cos(th_t)))
+        res = _slab(1.0, 0.5, 1.5, n_ph, seed=205, direction=(math.sin(th), 0.0, math.cos(th)), shortcuts=True)
+        _check_conservation(res)
+        for key, ref in (("R_specular", r_avg), ("R_diffuse", R_avg - r_avg), ("T_unscattered", T_avg)):
+            _check_weighted(res, key, ref)
