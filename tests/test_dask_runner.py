@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 from distributed import Client, LocalCluster
 
+from service.worker import PATH_WARMUP_SCENE
 from simulator import simulate
 from simulator.calibration.emulator import run_points
 from simulator.estimators.driver import chunk_range
@@ -32,17 +33,7 @@ from simulator.scene import Scene
 from simulator.seeding import chunk_states
 from tests.test_reproducibility import SCENE
 
-PATH_SCENE = {
-    "geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 1.0], "n_medium": 1.33},
-    "medium": {"scattering_per_cm": 5.0, "anisotropy": 0.5, "fluorophores": [
-        {"name": "dye", "concentration_M": 1e-5, "quantum_yield": 0.5,
-         "extinction": {"wavelength_nm": [400.0, 600.0], "per_M_per_cm": [1e4, 1e4]},
-         "emission": {"wavelength_nm": [500.0, 520.0, 540.0], "relative": [0.0, 1.0, 0.0]}}]},
-    "source": {"kind": "pencil", "wavelength_nm": 450.0},
-    "detectors": [{"name": "side", "face": "+y"}],
-    "spectral_grid": {"start_nm": 440, "stop_nm": 560, "step_nm": 10},
-    "max_fluorescence_events": 1, "estimator": "path_fluorescence", "photons": 30_000, "chunk_photons": 500,
-}
+PATH_SCENE = {**PATH_WARMUP_SCENE, "photons": 30_000, "chunk_photons": 500}  # the service's path warm-up scene
 
 
 def _scene(base: dict = SCENE, **changes) -> dict:
