@@ -173,6 +173,18 @@ def test_a_raising_progress_callback_stops_the_run_and_leaves_no_task(client):
     assert not any(client.processing().values())
 
 
+def test_a_time_budget_on_the_cluster_counts_only_the_batches_it_took(client):
+    """The cluster runner submits the next batch before it takes the current one (no wait between batches); when
+    the time budget ends the run, that batch is cancelled and not counted: the recorded photons reproduce the
+    result locally, and no task is left behind."""
+    scene = _scene(photons=10**8, chunk_photons=4000, time_budget_s=1.5)
+    r = simulate(scene, runner=client)
+    assert r.stopping.reason == "time_budget" and 0 < r.stopping.photons < 10**8
+    assert _wait_no_tasks(client) == []
+    again = simulate({**_scene(photons=r.stopping.photons, chunk_photons=4000)})
+    assert r.detectors == again.detectors and r.ledger == again.ledger
+
+
 def test_a_consumer_that_stops_mid_batch_cancels_the_outstanding_tasks(client):
     ki = lower_scene(Scene.model_validate(_scene(photons=10**6, chunk_photons=2000)))
     kernel = DaskRunner(client, tasks_per_worker=8).bind(run_chunks, ki, PER_CHUNK, PER_CHUNK)

@@ -14,7 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..runners import PER_CHUNK, LocalRunner, Runner
+from ..runners import PER_CHUNK, LocalRunner, Runner, Submitted
 from ..seeding import chunk_states
 from ..stopping import StoppingRule
 
@@ -34,11 +34,32 @@ def chunk_range(first: int, end: int, photons: int, chunk_photons: int) -> np.nd
     return sizes
 
 
+class PendingBatch:
+    """A batch handed to the runner: ``collect()`` adds its results to the tally (in chunk order), ``cancel()``
+    drops it unused."""
+
+    def __init__(self, submitted: Submitted, add: Callable[[slice, tuple], None]):
+        self.submitted, self.add = submitted, add
+
+    def collect(self) -> None:
+        for part, raw in self.submitted.results():
+            self.add(part, raw)
+
+    def cancel(self) -> None:
+        self.submitted.cancel()
+
+
 def run_batches(*, photons: int, chunk_photons: int, threads: int, max_batch: int,
-                run_batch: Callable[[int, np.ndarray], None], error: Callable[[], float],
+                submit_batch: Callable[[int, np.ndarray], PendingBatch], error: Callable[[], float],
                 rule: StoppingRule | None, batch_chunks: int | None = None,
-                progress: Callable[[int, int], None] | None = None) -> dict:
-    """Run chunks through ``run_batch(first, sizes)`` until the cap, a met target or the time budget.
+                progress: Callable[[int, int], None] | None = None, pipelined: bool = False) -> dict:
+    """Run chunks through ``submit_batch(first, sizes).collect()`` until the cap, a met target or the time budget.
+
+    With ``pipelined`` (a cluster runner), the next batch is submitted before the current one is collected,
+    whenever no decision lies between them (not across an adaptive checkpoint), so the workers do not wait for
+    the client between batches; a batch fetched ahead that the run does not need (the time budget ran out, or
+    ``progress`` raised) is cancelled, never counted. Batches are collected in chunk order either way, so the
+    result is the same.
 
     Returns the stopping record (see :class:`simulator.stopping.Stopping`, less ``elapsed_s``).
     """
@@ -50,38 +71,52 @@ def run_batches(*, photons: int, chunk_photons: int, threads: int, max_batch: in
     first, done_photons, checkpoints = 0, 0, 0
     err = math.nan
     reason = "photons"
-    while first < total_chunks:
-        end = min(first + batch, checkpoint)
-        sizes = chunk_range(first, end, photons, chunk_photons)
-        t0 = time.perf_counter()
-        run_batch(first, sizes)
-        dt = time.perf_counter() - t0
-        first = end
-        done_photons += int(sizes.sum())
-        if progress is not None:
-            progress(done_photons, photons if not adaptive else max(done_photons, min(
-                photons, checkpoint * chunk_photons)))
-        if adaptive:
-            if first == checkpoint and first < total_chunks:
-                checkpoints += 1
-                err = error()
-                if rule.target is not None and err <= rule.target:
-                    reason = "target_reached"
+
+    def submit(lo: int) -> tuple[int, np.ndarray, PendingBatch]:
+        end = min(lo + batch, checkpoint)
+        sizes = chunk_range(lo, end, photons, chunk_photons)
+        return end, sizes, submit_batch(lo, sizes)
+
+    current = submit(first) if first < total_chunks else None
+    ahead = None
+    t_mark = time.perf_counter()
+    try:
+        while current is not None:
+            end, sizes, pending = current
+            if pipelined and end < checkpoint:
+                ahead = submit(end)
+            pending.collect()
+            now = time.perf_counter()
+            dt, t_mark = now - t_mark, now
+            first = end
+            done_photons += int(sizes.sum())
+            if progress is not None:
+                progress(done_photons, photons if not adaptive else max(done_photons, min(
+                    photons, checkpoint * chunk_photons)))
+            if adaptive:
+                if first == checkpoint and first < total_chunks:
+                    checkpoints += 1
+                    err = error()
+                    if rule.target is not None and err <= rule.target:
+                        reason = "target_reached"
+                        break
+                    checkpoint = rule.next_checkpoint(first, err, total_chunks)
+                if rule.time_budget_s is not None and now - t_start + dt > rule.time_budget_s:
+                    reason = "time_budget"
                     break
-                checkpoint = rule.next_checkpoint(first, err, total_chunks)
-            if rule.time_budget_s is not None and time.perf_counter() - t_start + dt > rule.time_budget_s:
-                reason = "time_budget"
-                break
-        if batch_chunks:
-            continue
-        per_chunk = dt / sizes.size
-        wanted = int(BATCH_SECONDS / per_chunk) if per_chunk > 0 else max_batch
-        batch = max(threads, min(max_batch, (wanted // threads) * threads, 2 * batch))
+            if not batch_chunks:
+                per_chunk = dt / sizes.size
+                wanted = int(BATCH_SECONDS / per_chunk) if per_chunk > 0 else max_batch
+                batch = max(threads, min(max_batch, (wanted // threads) * threads, 2 * batch))
+            current, ahead = (ahead if ahead is not None else submit(first) if first < total_chunks else None), None
+    finally:
+        if ahead is not None:
+            ahead[2].cancel()
     err = error()
     if adaptive and reason == "photons":
         reason = "target_reached" if rule.target is not None and err <= rule.target else "photon_cap"
-    return {"reason": reason, "relative_error": err if math.isfinite(err) else None, "photons": done_photons, "photon_cap": photons,
-            "checkpoints": checkpoints}
+    return {"reason": reason, "relative_error": err if math.isfinite(err) else None, "photons": done_photons,
+            "photon_cap": photons, "checkpoints": checkpoints}
 
 
 def run_photon_chunks(kernel: Callable, ki, tally, *, photons: int, seed: int, chunk_photons: int, threads: int,
@@ -96,11 +131,11 @@ def run_photon_chunks(kernel: Callable, ki, tally, *, photons: int, seed: int, c
     max_batch = max(threads, min(64 * threads, MAX_BATCH_BYTES // bytes_per_chunk))
     bound = (runner or LocalRunner(threads)).bind(kernel, ki, PER_CHUNK, PER_CHUNK)
 
-    def run_batch(first: int, n: np.ndarray) -> None:
+    def submit_batch(first: int, n: np.ndarray) -> PendingBatch:
         states = chunk_states(seed, first, n.size)
-        for part, raw in bound.map(states, np.ascontiguousarray(n)):  # in chunk order
-            tally.add_chunks(raw, n[part])
+        return PendingBatch(bound.submit(states, np.ascontiguousarray(n)),
+                            lambda part, raw: tally.add_chunks(raw, n[part]))  # called in chunk order
 
     tally.stopping = run_batches(photons=photons, chunk_photons=chunk_photons, threads=threads, max_batch=max_batch,
-                                 run_batch=run_batch, error=error, rule=rule, batch_chunks=batch_chunks,
-                                 progress=progress)
+                                 submit_batch=submit_batch, error=error, rule=rule, batch_chunks=batch_chunks,
+                                 progress=progress, pipelined=runner is not None and runner.pipelined)

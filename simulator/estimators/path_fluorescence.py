@@ -25,7 +25,7 @@ from ..lower import KernelInputs, emission_distributions, source_indices
 from ..runners import PER_CHUNK, LocalRunner, Runner
 from ..seeding import chunk_states
 from ..stopping import StoppingRule
-from .driver import run_batches
+from .driver import PendingBatch, run_batches
 from .forward import Progress
 
 TUBE_MEAN_FREE_PATHS = 1.0
@@ -169,7 +169,7 @@ def run_path_fluorescence(scene, ki: KernelInputs, *, photons: int, seed: int, c
     kernel = (runner or LocalRunner(threads)).bind(run_path_chunks, ki, PER_CHUNK, PER_CHUNK, PER_CHUNK, pdf, cdf,
                                                    etendue, tube)
 
-    def run_batch(first: int, n: np.ndarray) -> None:
+    def submit_batch(first: int, n: np.ndarray) -> PendingBatch:
         if detector_side:
             n_adj = np.maximum(n // 2 // nd, 1)
             n_light = np.maximum(n - n_adj * nd, 0)
@@ -177,10 +177,11 @@ def run_path_fluorescence(scene, ki: KernelInputs, *, photons: int, seed: int, c
             n_adj = np.zeros_like(n)
             n_light = n.copy()
         states = chunk_states(seed, first, n.size)
-        for part, raw in kernel.map(states, np.ascontiguousarray(n_adj), np.ascontiguousarray(n_light)):
-            tally.add_chunks(raw, n_adj[part], n_light[part])
+        return PendingBatch(kernel.submit(states, np.ascontiguousarray(n_adj), np.ascontiguousarray(n_light)),
+                            lambda part, raw: tally.add_chunks(raw, n_adj[part], n_light[part]))
 
     tally.stopping = run_batches(photons=photons, chunk_photons=chunk_photons, threads=threads,
-                                 max_batch=64 * threads, run_batch=run_batch, error=lambda: path_error(tally, rule),
-                                 rule=rule, progress=progress)
+                                 max_batch=64 * threads, submit_batch=submit_batch,
+                                 error=lambda: path_error(tally, rule), rule=rule, progress=progress,
+                                 pipelined=runner is not None and runner.pipelined)
     return tally

@@ -22,7 +22,8 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, Self
 
-__all__ = ["PER_CHUNK", "BoundKernel", "LocalRunner", "Runner", "RunnerUnavailable", "resolve_runner"]
+__all__ = ["PER_CHUNK", "BoundKernel", "LocalRunner", "Runner", "RunnerUnavailable", "Submitted",
+           "resolve_runner"]
 
 INSTALL_HINT = "running on a Dask cluster needs dask.distributed: pip install 'fluorosim[dask]'"
 
@@ -52,8 +53,24 @@ class RunnerUnavailable(ImportError):
     """The runner asked for cannot be used here (for a cluster: dask.distributed is not installed)."""
 
 
+class Submitted:
+    """One batch of chunks handed to a runner (:meth:`BoundKernel.submit`): its results, or its cancellation."""
+
+    def results(self) -> Iterator[tuple[slice, tuple]]:
+        """The batch's output in chunk order (see :meth:`BoundKernel.map`); waits for it."""
+        raise NotImplementedError
+
+    def cancel(self) -> None:
+        """Drop the batch (a batch fetched ahead that the run no longer needs); its results are never used."""
+
+
 class BoundKernel:
     """A chunk kernel with its shared arguments bound, for one run (see the module docstring)."""
+
+    def submit(self, *per_chunk: Any) -> Submitted:
+        """Hand one batch to the runner and return at once (a cluster starts computing it; the local runner computes
+        it when its results are asked for). Arguments as :meth:`map`."""
+        raise NotImplementedError
 
     def map(self, *per_chunk: Any) -> Iterator[tuple[slice, tuple]]:
         """Run the kernel on one batch of chunks.
@@ -71,7 +88,7 @@ class BoundKernel:
         raw : tuple
             The kernel's output for those chunks (first axis: the chunk).
         """
-        raise NotImplementedError
+        yield from self.submit(*per_chunk).results()
 
     def close(self) -> None:
         """Release what the run holds (a cluster's scattered arguments); also done when the object is dropped."""
@@ -90,6 +107,9 @@ class Runner:
 
     name: str = "local"
     threads: int = 1
+    pipelined: bool = False
+    """Whether the driver should submit the next batch before it takes the current one's results (a cluster: its
+    workers then never wait for the client between batches; locally there is nothing to overlap)."""
 
     def bind(self, kernel: Callable, *args: Any) -> BoundKernel:
         """Bind a module-level chunk kernel to its arguments; those marked :data:`PER_CHUNK` come per batch.

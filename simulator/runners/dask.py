@@ -31,7 +31,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from . import INSTALL_HINT, PER_CHUNK, BoundKernel, Runner, RunnerUnavailable
+from . import INSTALL_HINT, PER_CHUNK, BoundKernel, Runner, RunnerUnavailable, Submitted
 
 _KERNEL_LOCK = threading.Lock()
 """One kernel at a time in a worker process (each uses all the worker's threads)."""
@@ -128,7 +128,7 @@ class _DaskKernel(BoundKernel):
         first = self.done
         return [(f"fluorosim-chunks-{self.name}-{self.run_id}-{first + lo}-{first + hi}", lo, hi) for lo, hi in ranges]
 
-    def map(self, *per_chunk: Any) -> Iterator[tuple[slice, tuple]]:
+    def submit(self, *per_chunk: Any) -> Submitted:
         if self.shared is None:
             raise RuntimeError("the bound kernel was closed")
         if len(per_chunk) != self.slots:
@@ -140,17 +140,32 @@ class _DaskKernel(BoundKernel):
                                       *[np.ascontiguousarray(a[lo:hi]) for a in per_chunk],
                                       key=key, pure=False, retries=self.runner.retries)
                    for key, lo, hi in tasks]
-        taken = 0
+        return _DaskBatch(self.client, tasks, futures)
+
+
+class _DaskBatch(Submitted):
+    """A batch's tasks on the cluster; results are taken once each, in chunk order."""
+
+    def __init__(self, client, tasks: list, futures: list):
+        self.client, self.tasks, self.futures = client, tasks, futures
+        self.taken = 0
+
+    def results(self) -> Iterator[tuple[slice, tuple]]:
         try:
-            for (_, lo, hi), future in zip(tasks, futures):
+            for (_, lo, hi), future in zip(self.tasks, self.futures):
                 raw = future.result()
-                futures[taken] = None  # release the task's result on the cluster once taken
-                taken += 1
+                self.futures[self.taken] = None  # release the task's result on the cluster once taken
+                self.taken += 1
                 yield slice(lo, hi), raw
         finally:
-            rest = [f for f in futures[taken:] if f is not None]
-            if rest:
-                self.client.cancel(rest)
+            self.cancel()
+
+    def cancel(self) -> None:
+        rest = [f for f in self.futures[self.taken:] if f is not None]
+        if rest:
+            self.client.cancel(rest)
+        for i in range(self.taken, len(self.futures)):
+            self.futures[i] = None
 
     def close(self) -> None:
         if self.shared is not None:
@@ -175,6 +190,8 @@ class DaskRunner(Runner):
     owned : bool
         Close the client in :meth:`close` (set by :meth:`connect`).
     """
+
+    pipelined = True
 
     def __init__(self, client, *, tasks_per_worker: int = 1, retries: int = 2, owned: bool = False):
         self.client = client

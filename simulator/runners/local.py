@@ -7,7 +7,17 @@ from typing import Any
 
 import numba
 
-from . import PER_CHUNK, BoundKernel, Runner
+from . import PER_CHUNK, BoundKernel, Runner, Submitted
+
+
+class _LocalBatch(Submitted):
+    def __init__(self, kernel: Callable, args: list, n: int):
+        self.kernel, self.args, self.n = kernel, args, n
+
+    def results(self) -> Iterator[tuple[slice, tuple]]:
+        with numba.parallel_chunksize(1):  # threads take chunks as they finish (chunk costs vary widely)
+            raw = self.kernel(*self.args)
+        yield slice(0, self.n), raw
 
 
 class _LocalKernel(BoundKernel):
@@ -16,16 +26,13 @@ class _LocalKernel(BoundKernel):
         self.args = args
         self.slots = [i for i, a in enumerate(args) if a is PER_CHUNK]
 
-    def map(self, *per_chunk: Any) -> Iterator[tuple[slice, tuple]]:
+    def submit(self, *per_chunk: Any) -> Submitted:
         if len(per_chunk) != len(self.slots):
             raise TypeError(f"expected {len(self.slots)} per-chunk arguments, got {len(per_chunk)}")
         args = list(self.args)
         for i, a in zip(self.slots, per_chunk):
             args[i] = a
-        n = len(per_chunk[0]) if per_chunk else 0
-        with numba.parallel_chunksize(1):  # threads take chunks as they finish (chunk costs vary widely)
-            raw = self.kernel(*args)
-        yield slice(0, n), raw
+        return _LocalBatch(self.kernel, args, len(per_chunk[0]) if per_chunk else 0)
 
 
 class LocalRunner(Runner):
