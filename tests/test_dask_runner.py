@@ -28,7 +28,7 @@ from simulator.estimators.driver import chunk_range
 from simulator.kernels.transport import run_chunks
 from simulator.lower import lower_scene
 from simulator.runners import PER_CHUNK, RunnerUnavailable, resolve_runner
-from simulator.runners.dask import DaskRunner, task_ranges
+from simulator.runners.dask import DaskRunner, _DaskKernel, task_ranges
 from simulator.scene import Scene
 from simulator.seeding import chunk_states
 from tests.test_reproducibility import SCENE
@@ -151,6 +151,41 @@ def test_a_worker_killed_mid_run_does_not_change_the_result(client):
     assert out["result"].provenance.chunks == 600
     assert _payload(out["result"]) == _payload(local)
     client.wait_for_workers(2, timeout=60)  # the nanny restarts the worker for the tests that follow
+
+
+def test_every_worker_killed_mid_run_does_not_change_the_result(client, monkeypatch):
+    """Both workers SIGKILLed at once mid-run: the scattered scene dies with them (dask cancels the tasks that
+    need it); the runner scatters it again to the restarted workers, submits the batch's tasks again, and the
+    result is still the local one."""
+    scene = _scene(photons=600_000, chunk_photons=1000)
+    local = simulate(scene)
+    pids = client.run(os.getpid)
+    out: dict = {}
+    batches = []
+    scatters = []
+    original = _DaskKernel.scatter
+    monkeypatch.setattr(_DaskKernel, "scatter", lambda self: (scatters.append(1), original(self))[1])
+
+    def progress(done, total):
+        batches.append(done)
+        if len(batches) == 2:
+            for pid in pids.values():
+                os.kill(pid, signal.SIGKILL)
+
+    def run():
+        try:
+            out["result"] = simulate(scene, runner=client, progress=progress)
+        except BaseException as exc:  # noqa: BLE001 - re-raised in the test thread
+            out["error"] = exc
+
+    t = threading.Thread(target=run)
+    t.start()
+    t.join(180)
+    assert "error" not in out, out.get("error")
+    assert len(batches) > 2 and set(client.run(os.getpid).values()).isdisjoint(pids.values())
+    assert len(scatters) >= 2  # the scene was scattered again: the recovery ran
+    assert _payload(out["result"]) == _payload(local)
+    client.wait_for_workers(2, timeout=60)
 
 
 class Stop(Exception):

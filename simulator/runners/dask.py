@@ -20,6 +20,7 @@ How a run maps onto the cluster
 
 from __future__ import annotations
 
+import concurrent.futures
 import importlib
 import math
 import threading
@@ -100,6 +101,11 @@ def _warm_task() -> float:
         return warmup()
 
 
+MAX_RESUBMITS = 3
+"""Times a task cancelled for lost dependencies (its scattered arguments died with every worker holding them) is
+submitted again before the run fails."""
+
+
 def task_ranges(n: int, workers: int, worker_threads_max: int, tasks_per_worker: int) -> list[tuple[int, int]]:
     """Consecutive ``(lo, hi)`` chunk ranges that cut a batch of ``n`` chunks into tasks."""
     if n <= 0:
@@ -113,20 +119,32 @@ class _DaskKernel(BoundKernel):
         self.runner = runner
         self.client = runner.client
         self.ref = kernel_ref(kernel)
+        self.args = args
         self.slots = sum(1 for a in args if a is PER_CHUNK)
         self.run_id = uuid.uuid4().hex[:16]
         self.name = self.ref.rsplit(":", 1)[1]
         nthreads = self.client.nthreads()
         self.workers = max(1, len(nthreads))
         self.worker_threads = max([1, *nthreads.values()])
-        # one future for the whole tuple (scattering a tuple would scatter each element)
-        self.shared = self.client.scatter([args], broadcast=True, hash=False)[0]
+        self.shared = None
+        self.scatters = 0
+        self.scatter()
         self.done = 0  # chunks handed out so far: batches are consecutive, so this is the batch's first chunk
+
+    def scatter(self) -> None:
+        """Send the shared arguments to every worker (again, after every worker holding them was lost)."""
+        # one future for the whole tuple (scattering a tuple would scatter each element)
+        self.shared = self.client.scatter([self.args], broadcast=True, hash=False)[0]
+        self.scatters += 1
 
     def keys(self, n: int) -> list[tuple[str, int, int]]:
         ranges = task_ranges(n, self.workers, self.worker_threads, self.runner.tasks_per_worker)
         first = self.done
         return [(f"fluorosim-chunks-{self.name}-{self.run_id}-{first + lo}-{first + hi}", lo, hi) for lo, hi in ranges]
+
+    def submit_task(self, key: str, parts: list):
+        return self.client.submit(run_kernel_task, self.ref, self.shared, *parts, key=key, pure=False,
+                                  retries=self.runner.retries)
 
     def submit(self, *per_chunk: Any) -> Submitted:
         if self.shared is None:
@@ -134,28 +152,51 @@ class _DaskKernel(BoundKernel):
         if len(per_chunk) != self.slots:
             raise TypeError(f"expected {self.slots} per-chunk arguments, got {len(per_chunk)}")
         n = len(per_chunk[0]) if per_chunk else 0
-        tasks = self.keys(n)
+        tasks = [(key, lo, hi, [np.ascontiguousarray(a[lo:hi]) for a in per_chunk]) for key, lo, hi in self.keys(n)]
         self.done += n
-        futures = [self.client.submit(run_kernel_task, self.ref, self.shared,
-                                      *[np.ascontiguousarray(a[lo:hi]) for a in per_chunk],
-                                      key=key, pure=False, retries=self.runner.retries)
-                   for key, lo, hi in tasks]
-        return _DaskBatch(self.client, tasks, futures)
+        return _DaskBatch(self, tasks, [self.submit_task(key, parts) for key, _, _, parts in tasks])
+
+    def close(self) -> None:
+        if self.shared is not None:
+            self.shared.release()
+            self.shared = None
 
 
 class _DaskBatch(Submitted):
-    """A batch's tasks on the cluster; results are taken once each, in chunk order."""
+    """A batch's tasks on the cluster; results are taken once each, in chunk order.
 
-    def __init__(self, client, tasks: list, futures: list):
-        self.client, self.tasks, self.futures = client, tasks, futures
+    A task whose shared arguments were lost (every worker holding them died: dask cancels the task for "lost
+    dependencies") is submitted again, with those arguments scattered again, up to ``MAX_RESUBMITS`` times per
+    task; its chunks are still counted once, when its result is taken.
+    """
+
+    def __init__(self, kernel: _DaskKernel, tasks: list, futures: list):
+        self.kernel, self.client, self.tasks, self.futures = kernel, kernel.client, tasks, futures
         self.taken = 0
+
+    def _result(self, i: int):
+        distributed = _distributed()
+        for attempt in range(MAX_RESUBMITS + 1):
+            try:
+                return self.futures[i].result()
+            except (distributed.client.FutureCancelledError, concurrent.futures.CancelledError):
+                if attempt == MAX_RESUBMITS or self.kernel.shared is None:
+                    raise
+                if self.kernel.shared.status != "finished":  # the scattered scene is gone: send it again
+                    self.kernel.scatter()
+                # this task and the rest of the batch depended on the lost data: submit them again
+                for j in range(i, len(self.tasks)):
+                    key, _, _, parts = self.tasks[j]
+                    if self.futures[j] is None or self.futures[j].status != "finished":
+                        self.futures[j] = self.kernel.submit_task(f"{key}-again{attempt + 1}", parts)
+        raise AssertionError("unreachable")
 
     def results(self) -> Iterator[tuple[slice, tuple]]:
         try:
-            for (_, lo, hi), future in zip(self.tasks, self.futures):
-                raw = future.result()
-                self.futures[self.taken] = None  # release the task's result on the cluster once taken
-                self.taken += 1
+            for i, (_, lo, hi, _) in enumerate(self.tasks):
+                raw = self._result(i)
+                self.futures[i] = None  # release the task's result on the cluster once taken
+                self.taken = i + 1
                 yield slice(lo, hi), raw
         finally:
             self.cancel()
@@ -166,11 +207,6 @@ class _DaskBatch(Submitted):
             self.client.cancel(rest)
         for i in range(self.taken, len(self.futures)):
             self.futures[i] = None
-
-    def close(self) -> None:
-        if self.shared is not None:
-            self.shared.release()
-            self.shared = None
 
 
 class DaskRunner(Runner):
