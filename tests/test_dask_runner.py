@@ -83,6 +83,22 @@ def test_fixed_photon_forward_run_is_bit_identical_on_the_cluster(client):
     assert _payload(remote) == _payload(local)
 
 
+def test_a_run_leaves_nothing_on_the_cluster(client):
+    """The scattered scene and every task's result are released when the run ends."""
+    def held():
+        return client.run_on_scheduler(lambda dask_scheduler: sorted(map(str, dask_scheduler.tasks)))
+
+    t0 = time.monotonic()
+    while held() and time.monotonic() - t0 < 10:  # what earlier tests released is forgotten asynchronously
+        time.sleep(0.05)
+    before = held()
+    simulate(_scene(photons=20_000), runner=client)
+    t0 = time.monotonic()
+    while held() != before and time.monotonic() - t0 < 10:
+        time.sleep(0.05)
+    assert held() == before
+
+
 def test_weighted_elastic_run_is_bit_identical_on_the_cluster(client):
     from tests.test_shortcuts import SCENES
 
