@@ -119,6 +119,30 @@ def run_batches(*, photons: int, chunk_photons: int, threads: int, max_batch: in
             "photon_cap": photons, "checkpoints": checkpoints}
 
 
+def run_kernel(runner: Runner | None, kernel: Callable, bind_args: tuple, *, seed: int,
+               per_chunk: Callable[[np.ndarray], tuple], add: Callable[[tuple, slice, tuple], None], photons: int,
+               chunk_photons: int, threads: int, max_batch: int, error: Callable[[], float],
+               rule: StoppingRule | None, batch_chunks: int | None = None,
+               progress: Callable[[int, int], None] | None = None) -> dict:
+    """Bind a chunk kernel on ``runner`` (default: this process's ``threads``), run the chunks of a run through
+    :func:`run_batches`, and release the binding (a cluster's scattered arguments) when the run ends.
+
+    ``bind_args`` are the kernel's arguments with :data:`~simulator.runners.PER_CHUNK` where a per-chunk array goes:
+    the first is the chunks' generator states, the rest ``per_chunk(sizes)`` of each batch. ``add(raw, part,
+    arrays)`` adds a part of a batch's output to the tally (in chunk order; ``arrays`` is that batch's
+    ``per_chunk(sizes)``). Returns the stopping record.
+    """
+    with (runner or LocalRunner(threads)).bind(kernel, *bind_args) as bound:
+        def submit_batch(first: int, sizes: np.ndarray) -> PendingBatch:
+            arrays = per_chunk(sizes)
+            return PendingBatch(bound.submit(chunk_states(seed, first, sizes.size), *arrays),
+                                lambda part, raw: add(raw, part, arrays))
+
+        return run_batches(photons=photons, chunk_photons=chunk_photons, threads=threads, max_batch=max_batch,
+                           submit_batch=submit_batch, error=error, rule=rule, batch_chunks=batch_chunks,
+                           progress=progress, pipelined=runner is not None and runner.pipelined)
+
+
 def run_photon_chunks(kernel: Callable, ki, tally, *, photons: int, seed: int, chunk_photons: int, threads: int,
                       bytes_per_chunk: int, error: Callable[[], float], rule: StoppingRule | None,
                       batch_chunks: int | None, progress: Callable[[int, int], None] | None,
@@ -129,13 +153,8 @@ def run_photon_chunks(kernel: Callable, ki, tally, *, photons: int, seed: int, c
     ``bytes_per_chunk`` each) to last about a second; the stopping record is left in ``tally.stopping``.
     """
     max_batch = max(threads, min(64 * threads, MAX_BATCH_BYTES // bytes_per_chunk))
-    bound = (runner or LocalRunner(threads)).bind(kernel, ki, PER_CHUNK, PER_CHUNK)
-
-    def submit_batch(first: int, n: np.ndarray) -> PendingBatch:
-        states = chunk_states(seed, first, n.size)
-        return PendingBatch(bound.submit(states, np.ascontiguousarray(n)),
-                            lambda part, raw: tally.add_chunks(raw, n[part]))  # called in chunk order
-
-    tally.stopping = run_batches(photons=photons, chunk_photons=chunk_photons, threads=threads, max_batch=max_batch,
-                                 submit_batch=submit_batch, error=error, rule=rule, batch_chunks=batch_chunks,
-                                 progress=progress, pipelined=runner is not None and runner.pipelined)
+    tally.stopping = run_kernel(runner, kernel, (ki, PER_CHUNK, PER_CHUNK), seed=seed,
+                                per_chunk=lambda n: (np.ascontiguousarray(n),),
+                                add=lambda raw, part, arrays: tally.add_chunks(raw, arrays[0][part]),
+                                photons=photons, chunk_photons=chunk_photons, threads=threads, max_batch=max_batch,
+                                error=error, rule=rule, batch_chunks=batch_chunks, progress=progress)

@@ -22,10 +22,9 @@ import numpy as np
 
 from ..kernels.path_fluorescence import run_path_chunks
 from ..lower import KernelInputs, emission_distributions, source_indices
-from ..runners import PER_CHUNK, LocalRunner, Runner
-from ..seeding import chunk_states
+from ..runners import PER_CHUNK, Runner
 from ..stopping import StoppingRule
-from .driver import PendingBatch, run_batches
+from .driver import run_kernel
 from .forward import Progress
 
 TUBE_MEAN_FREE_PATHS = 1.0
@@ -166,22 +165,18 @@ def run_path_fluorescence(scene, ki: KernelInputs, *, photons: int, seed: int, c
     tube = tube_radii_cm(ki)
     detector_side = scatters_at_source(ki) and nd > 0
     tally = PathTally(n_detectors=nd, n_bins=nb)
-    kernel = (runner or LocalRunner(threads)).bind(run_path_chunks, ki, PER_CHUNK, PER_CHUNK, PER_CHUNK, pdf, cdf,
-                                                   etendue, tube)
 
-    def submit_batch(first: int, n: np.ndarray) -> PendingBatch:
+    def split(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Detector-side and light-side paths of each chunk (see the module docstring's budget)."""
         if detector_side:
             n_adj = np.maximum(n // 2 // nd, 1)
-            n_light = np.maximum(n - n_adj * nd, 0)
-        else:
-            n_adj = np.zeros_like(n)
-            n_light = n.copy()
-        states = chunk_states(seed, first, n.size)
-        return PendingBatch(kernel.submit(states, np.ascontiguousarray(n_adj), np.ascontiguousarray(n_light)),
-                            lambda part, raw: tally.add_chunks(raw, n_adj[part], n_light[part]))
+            return n_adj, np.maximum(n - n_adj * nd, 0)
+        return np.zeros_like(n), n.copy()
 
-    tally.stopping = run_batches(photons=photons, chunk_photons=chunk_photons, threads=threads,
-                                 max_batch=64 * threads, submit_batch=submit_batch,
-                                 error=lambda: path_error(tally, rule), rule=rule, progress=progress,
-                                 pipelined=runner is not None and runner.pipelined)
+    tally.stopping = run_kernel(runner, run_path_chunks, (ki, PER_CHUNK, PER_CHUNK, PER_CHUNK, pdf, cdf, etendue, tube),
+                                seed=seed, per_chunk=split,
+                                add=lambda raw, part, a: tally.add_chunks(raw, a[0][part], a[1][part]),
+                                photons=photons, chunk_photons=chunk_photons, threads=threads,
+                                max_batch=64 * threads, error=lambda: path_error(tally, rule), rule=rule,
+                                progress=progress)
     return tally

@@ -93,6 +93,12 @@ class BoundKernel:
     def close(self) -> None:
         """Release what the run holds (a cluster's scattered arguments); also done when the object is dropped."""
 
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
 
 class Runner:
     """Runs chunk kernels and independent calls.
