@@ -84,7 +84,7 @@ def _warnings_spectra(scene: Scene) -> list[str]:
 
 def _warnings(scene: Scene, tally) -> list[str]:
     out = _warnings_spectra(scene)
-    trunc = tally.truncated if isinstance(tally, WeightedTally) else int(tally.fates[6])
+    trunc = tally.truncated
     if trunc:
         out.append(
             f"{trunc} of {tally.photons} photons were truncated (more than {scene.max_interactions_per_photon} "

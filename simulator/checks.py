@@ -250,9 +250,9 @@ def spectral_checks(scene, result, ki, rng_seed: int) -> tuple[list[SpectralAgre
     wl = scene.spectral_grid.centres_nm
     step = scene.spectral_grid.step_nm
     n = result.provenance.photons
-    # total absorption on the grid's bins: mu_t times the probability that an interaction is not a scattering
-    mu_a = (ki.mu_t * (1.0 - ki.interact_cdf[:, 0]))[: wl.size]
-    mu_s_reduced = (ki.mu_t * ki.interact_cdf[:, 0] * (1.0 - ki.g))[: wl.size]
+    # total absorption (background and fluorophores) and reduced scattering on the grid's bins
+    mu_a = ki.mu_a[: wl.size]
+    mu_s_reduced = (ki.mu_s * (1.0 - ki.g))[: wl.size]
     rng = np.random.default_rng(rng_seed)
     excitation_index = ki.source_line if ki.source_line >= 0 else int(np.searchsorted(ki.source_cdf, 0.5))
     forward = result.provenance.estimator == "forward"

@@ -32,6 +32,7 @@ Decisions
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel
@@ -53,9 +54,6 @@ class PlanItem(BaseModel):
     """Estimated share of the detected signal carried by what was left out (None when modelled)."""
 
 
-KERNELS = ("analog", "weighted_elastic")
-
-
 class Plan(BaseModel):
     """What the run models (``result.plan``)."""
 
@@ -63,7 +61,7 @@ class Plan(BaseModel):
     items: list[PlanItem]
     shortcuts: list[str]
     """Scene changes the planner made (e.g. ``max_fluorescence_events: 1``) and the kernel it chose."""
-    kernel: str = "analog"
+    kernel: Literal["analog", "weighted_elastic"] = "analog"
     """The forward kernel that runs the scene: ``"analog"`` (simulator/kernels/transport.py) or
     ``"weighted_elastic"`` (simulator/kernels/elastic.py); for estimator ``path_fluorescence``, ``"analog"``."""
 
@@ -100,8 +98,8 @@ def reabsorption_probability(ki) -> float:
     mu_t = ki.mu_t[:nb]
     cdf = ki.interact_cdf[:nb]
     mu_fl = mu_t * (cdf[:, 1 + nf] - cdf[:, 1])
-    mu_a = mu_t * (1.0 - cdf[:, 0])
-    mu_s_reduced = mu_t * cdf[:, 0] * (1.0 - ki.g[:nb])
+    mu_a = ki.mu_a[:nb]
+    mu_s_reduced = ki.mu_s[:nb] * (1.0 - ki.g[:nb])
     h, total = _sizes_cm(ki)
     length = total * np.maximum(1.0, mu_s_reduced * h) if math.isfinite(total) else np.full(nb, math.inf)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):

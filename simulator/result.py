@@ -145,6 +145,11 @@ class Tally:
         self.work = np.zeros(tk.N_WORK, dtype=np.int64)
         self.cam_image = np.zeros(2 * self.camera_cells, dtype=np.int64)
 
+    @property
+    def truncated(self) -> int:
+        """Photons ended as truncated (work bounds)."""
+        return int(self.fates[tk.TRUNCATED])
+
     def add_chunks(self, raw: tuple, n_photons: np.ndarray) -> None:
         """Add the per-chunk output of :func:`~simulator.kernels.transport.run_chunks`.
 

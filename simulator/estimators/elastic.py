@@ -154,5 +154,3 @@ def run_elastic(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int
                       threads=threads, bytes_per_chunk=bytes_per_chunk, error=lambda: elastic_error(tally, rule),
                       rule=rule, batch_chunks=batch_chunks, progress=progress, runner=runner)
     return tally
-
-

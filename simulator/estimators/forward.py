@@ -24,8 +24,6 @@ Progress = Callable[[int, int], None]
 __all__ = ["BATCH_SECONDS", "MAX_BATCH_BYTES", "Progress", "run_forward"]
 
 
-
-
 def forward_error(tally: Tally, rule: StoppingRule | None) -> float:
     """Relative error of the stopping rule's signal (binomial errors of the detector counts)."""
     if rule is None or tally.photons == 0 or tally.n_detectors == 0:

@@ -142,7 +142,7 @@ def tube_radii_cm(ki: KernelInputs) -> np.ndarray:
 def scatters_at_source(ki: KernelInputs) -> bool:
     """Whether the medium scatters at any wavelength the source emits."""
     idx = source_indices(ki)
-    return bool(np.any(ki.interact_cdf[idx, 0] * ki.mu_t[idx] > 0))
+    return bool(np.any(ki.mu_s[idx] > 0))
 
 
 def path_error(tally: PathTally, rule: StoppingRule | None) -> float:

@@ -287,7 +287,7 @@ def _path_lengths(scene, result) -> dict:
 
     ki = lower_scene(scene)
     nb = scene.spectral_grid.n_bins
-    mu_a = (ki.mu_t * (1.0 - ki.interact_cdf[:, 0]))[:nb]
+    mu_a = ki.mu_a[:nb]
     emission = emission_distributions(ki)[0]
     step = scene.spectral_grid.step_nm
     out = {}
