@@ -138,6 +138,8 @@ def _trace_weighted(ki, state, n_photons, entries, entries_sq, energy, energy_sq
         # ---------------------------------------------------------------- transport
         while fate < 0:
             if region == REGION_MEDIUM:
+                # the analog kernel's slab fast path, written out in both: as one inlined helper the analog kernel
+                # measured 9% slower (1.09e7 -> 9.9e6 photons/s, MCML slab, 6 interleaved pairs)
                 if slab:  # laterally infinite: only the z planes bound the medium
                     axis = 2
                     if d[2] > 0.0:
