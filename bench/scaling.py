@@ -69,12 +69,7 @@ SCENE = {
 
 
 def _payload(result) -> str:
-    d = json.loads(result.model_dump_json())
-    d.pop("elapsed_s")
-    d["stopping"].pop("elapsed_s")
-    d["provenance"].pop("threads")
-    d["provenance"].pop("runner")
-    return json.dumps(d, sort_keys=True)
+    return result.reproducible_json()
 
 
 def _best(fn, repeats: int) -> tuple[float, object]:

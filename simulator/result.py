@@ -11,6 +11,7 @@ per-photon sums, ``R = sum(x) / sum(e0)`` (``e0`` the launched photon energy), w
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -102,6 +103,17 @@ class SimulationResult(BaseModel):
     """Which physics the run modelled and what it left out (:mod:`simulator.planner`)."""
     stopping: Stopping | None = None
     """How the run ended: photons used, the target signal's relative error, why (:mod:`simulator.stopping`)."""
+
+    def reproducible_json(self) -> str:
+        """The JSON of what the scene and seed fix (sorted keys): the dump less the wall times, the thread count and
+        the runner, on which the result does not depend (README "Reproducibility")."""
+        d = json.loads(self.model_dump_json())
+        d.pop("elapsed_s")
+        if d.get("stopping"):
+            d["stopping"].pop("elapsed_s")
+        d["provenance"].pop("threads")
+        d["provenance"].pop("runner")
+        return json.dumps(d, sort_keys=True)
 
 
 @dataclass

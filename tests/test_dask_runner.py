@@ -44,12 +44,7 @@ def _scene(base: dict = SCENE, **changes) -> dict:
 
 def _payload(result) -> str:
     """The result's JSON less what may differ between runners: timing, thread count and the runner's name."""
-    d = json.loads(result.model_dump_json())
-    d.pop("elapsed_s")
-    d["stopping"].pop("elapsed_s")
-    d["provenance"].pop("threads")
-    d["provenance"].pop("runner")
-    return json.dumps(d, sort_keys=True)
+    return result.reproducible_json()
 
 
 def _chunk_tasks(client) -> list:
