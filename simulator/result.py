@@ -197,6 +197,17 @@ def mean_stderr(total: np.ndarray, total_sq: np.ndarray, n: int) -> np.ndarray:
     return np.sqrt(var / n)
 
 
+def energy_fractions(energy: np.ndarray, energy_sq: np.ndarray, energy_xy: np.ndarray, launched: np.ndarray,
+                     n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Energy fractions ``R = sum(x) / sum(e0)`` of ``n`` photons and their standard errors, from the per-photon
+    sums of ``x``, ``x^2`` and ``x e0`` and ``launched = (sum(e0), sum(e0^2))``: the delta method for a ratio of
+    sums, Var(R) = sum((x - R e0)^2) / (sum e0)^2, with the n / (n - 1) correction."""
+    sy, syy = launched
+    ratio = energy / sy
+    resid = np.maximum(energy_sq - 2.0 * ratio * energy_xy + ratio * ratio * syy, 0.0)
+    return ratio, np.sqrt(resid * n / max(n - 1, 1)) / sy
+
+
 def ledgers(t: Tally) -> tuple[dict, dict, dict, dict]:
     """Photon and energy ledgers with standard errors."""
     n = t.photons
@@ -209,11 +220,7 @@ def ledgers(t: Tally) -> tuple[dict, dict, dict, dict]:
     ledger["fluorescence_escaped"] = float(t.fates[tk.N_FATES] / n)
     ledger_se["fluorescence_escaped"] = float(binomial_stderr(t.fates[tk.N_FATES], n))
 
-    sy, syy = t.launched
-    ratio = t.energy / sy
-    # delta method for a ratio of sums: Var(R) = sum((x - R y)^2) / (sum y)^2, with the n / (n - 1) correction
-    resid = np.maximum(t.energy_sq - 2.0 * ratio * t.energy_xy + ratio * ratio * syy, 0.0)
-    eerr = np.sqrt(resid * n / max(n - 1, 1)) / sy
+    ratio, eerr = energy_fractions(t.energy, t.energy_sq, t.energy_xy, t.launched, n)
     names = (*LEDGER_KEYS, "stokes_loss", "fluorescence_escaped")
     energy = {k: float(v) for k, v in zip(names, ratio)}
     energy_se = {k: float(v) for k, v in zip(names, eerr)}

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..kernels import elastic as ek
 from ..lower import KernelInputs
-from ..result import LEDGER_KEYS, DetectorSpectrum, FluorophoreTally, mean_stderr
+from ..result import LEDGER_KEYS, DetectorSpectrum, FluorophoreTally, energy_fractions, mean_stderr
 from ..runners import Runner
 from ..stopping import StoppingRule
 from .driver import run_photon_chunks
@@ -88,10 +88,7 @@ class WeightedTally:
         ledger = {k: float(frac[i]) for i, k in enumerate(keys)}
         ledger_se = {k: float(err[i]) for i, k in enumerate(keys)}
         ledger["fluorescence_escaped"], ledger_se["fluorescence_escaped"] = 0.0, 0.0
-        sy, syy = self.launched
-        ratio = self.energy / sy
-        resid = np.maximum(self.energy_sq - 2.0 * ratio * self.energy_xy + ratio * ratio * syy, 0.0)
-        eerr = np.sqrt(resid * n / max(n - 1, 1)) / sy
+        ratio, eerr = energy_fractions(self.energy, self.energy_sq, self.energy_xy, self.launched, n)
         energy = {k: float(ratio[i]) for i, k in enumerate(keys)}
         energy_se = {k: float(eerr[i]) for i, k in enumerate(keys)}
         for k in ("stokes_loss", "fluorescence_escaped"):
