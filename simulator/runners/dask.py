@@ -176,11 +176,13 @@ class _DaskBatch(Submitted):
 
     def _result(self, i: int):
         distributed = _distributed()
-        for attempt in range(MAX_RESUBMITS + 1):
+        attempt = 0
+        while True:
             try:
                 return self.futures[i].result()
             except (distributed.client.FutureCancelledError, concurrent.futures.CancelledError):
-                if attempt == MAX_RESUBMITS or self.kernel.shared is None:
+                attempt += 1
+                if attempt > MAX_RESUBMITS or self.kernel.shared is None:
                     raise
                 if self.kernel.shared.status != "finished":  # the scattered scene is gone: send it again
                     self.kernel.scatter()
@@ -188,8 +190,7 @@ class _DaskBatch(Submitted):
                 for j in range(i, len(self.tasks)):
                     key, _, _, parts = self.tasks[j]
                     if self.futures[j] is None or self.futures[j].status != "finished":
-                        self.futures[j] = self.kernel.submit_task(f"{key}-again{attempt + 1}", parts)
-        raise AssertionError("unreachable")
+                        self.futures[j] = self.kernel.submit_task(f"{key}-again{attempt}", parts)
 
     def results(self) -> Iterator[tuple[slice, tuple]]:
         try:
