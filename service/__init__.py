@@ -5,16 +5,19 @@ Start it with ``fluorosim serve`` (docs/service.md); from Python, :func:`create_
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
+from typing import TYPE_CHECKING
 
-try:
-    __version__ = version("fluorosim")
-except PackageNotFoundError:  # running from a source tree
-    __version__ = "0+unknown"
+from .version import __version__
+
+if TYPE_CHECKING:
+    from fastapi import FastAPI
+
+    from .settings import Settings
 
 
-def create_app(settings=None):
+def create_app(settings: Settings | None = None) -> FastAPI:
     """The FastAPI application (see :func:`service.app.create_app`)."""
+    # start-up laziness: `import service` (its version, `fluorosim serve`) does not load FastAPI and the simulator
     from .app import create_app as _create
 
     return _create(settings)

@@ -11,81 +11,34 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
-from collections import OrderedDict
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
-from threading import Lock
 from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse
+from pydantic.json_schema import models_json_schema
 from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from .errors import ServiceError, summary
+from simulator.scene import Scene
+from spectra_db import SpectraRepository
+from spectra_db.engine import get_engine
+
+from .errors import ServiceError, error_body, request_validation_items, summary
+from .pool import WorkerPool
+from .routes import dyes, health, jobs
 from .settings import Settings
+from .state import ServiceState
+from .store import JobStore
+from .version import __version__
 
 log = logging.getLogger("fluorosim.service")
 
-
-class LRU:
-    """A small thread-safe least-recently-used cache (bytes of immutable responses)."""
-
-    def __init__(self, size: int):
-        self.size = size
-        self.data: OrderedDict = OrderedDict()
-        self.lock = Lock()
-
-    def get(self, key):
-        """The cached value, or None."""
-        with self.lock:
-            v = self.data.get(key)
-            if v is not None:
-                self.data.move_to_end(key)
-            return v
-
-    def put(self, key, value) -> None:
-        """Store ``value``, dropping the least recently used entries beyond the size."""
-        with self.lock:
-            self.data[key] = value
-            self.data.move_to_end(key)
-            while len(self.data) > self.size:
-                self.data.popitem(last=False)
-
-
-class ServiceState:
-    """What the routes share: settings, the database (once migrated), the worker pool, caches."""
-
-    def __init__(self, settings: Settings):
-        self.settings = settings
-        self.engine = None
-        self.store = None
-        self.repo = None
-        self.pool = None
-        self.db_ready = False
-        self.db_error: str | None = None
-        self.recovered: dict[str, int] = {}
-        self.stopping = False
-        self.spectra_cache = LRU(512)
-        self.latest_versions: dict[str, tuple[int, float]] = {}
-        """Newest version of a record id, and when it was looked up (``service.routes.dyes.LATEST_TTL_S``)."""
-        self.plot_cache = LRU(64)
-        self.tasks: list[asyncio.Task] = []
-
-    @property
-    def ready(self) -> bool:
-        """The database is migrated and every worker has warmed up."""
-        return self.db_ready and self.pool is not None and self.pool.started_ready
-
-
 async def _start(state: ServiceState) -> None:
-    from spectra_db import SpectraRepository
-    from spectra_db.engine import get_engine
-
-    from .pool import WorkerPool
-    from .store import JobStore
-
     s = state.settings
     delay = 0.5
     while True:
@@ -97,22 +50,23 @@ async def _start(state: ServiceState) -> None:
             log.warning("database not ready (%s); retrying in %.1f s", state.db_error, delay)
             await asyncio.sleep(delay)
             delay = min(2 * delay, 10.0)
+    store = JobStore(engine)
     state.engine = engine
-    state.store = JobStore(engine)
+    state.store = store
     state.repo = SpectraRepository(engine)
-    state.recovered = await asyncio.to_thread(state.store.recover, s.max_attempts)
+    state.recovered = await asyncio.to_thread(store.recover, s.max_attempts)
     if any(state.recovered.values()):
         log.info("jobs left running by the previous process: %s", state.recovered)
     state.db_error = None
     state.db_ready = True
-    pool = WorkerPool(s, state.store)
+    pool = WorkerPool(s, store)
     pool.start()
     state.pool = pool
     await pool.supervise()
 
 
 @asynccontextmanager
-async def _lifespan(app: FastAPI):
+async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     state: ServiceState = app.state.service
     task = asyncio.create_task(_start(state))
     state.tasks.append(task)
@@ -132,20 +86,20 @@ async def _lifespan(app: FastAPI):
 class BodyLimit:
     """ASGI middleware: a request body over ``max_bytes`` gets 413 before the application reads it."""
 
-    def __init__(self, app, max_bytes: int):
+    def __init__(self, app: ASGIApp, max_bytes: int):
         self.app = app
         self.max_bytes = max_bytes
 
-    async def _refuse(self, send, size: str) -> None:
+    async def _refuse(self, send: Send, size: str) -> None:
         msg = (f"the request body ({size}) is over this service's limit of {self.max_bytes:,} bytes "
                "(FLUOROSIM_MAX_BODY_BYTES)")
-        body = json.dumps({"detail": msg, "errors": [{"field": "body", "message": msg}]}).encode()
+        body = json.dumps(error_body(msg, [{"field": "body", "message": msg}])).encode()
         await send({"type": "http.response.start", "status": 413,
                     "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
                                 (b"connection", b"close")]})
         await send({"type": "http.response.body", "body": body})
 
-    async def __call__(self, scope, receive, send):
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
         length = None
@@ -163,7 +117,8 @@ class BodyLimit:
         if scope["method"] in ("GET", "HEAD", "OPTIONS"):
             return await self.app(scope, receive, send)
         # no Content-Length (chunked): read up to the limit, then hand the body on
-        chunks, total = [], 0
+        chunks: list[bytes] = []
+        total = 0
         while True:
             message = await receive()
             if message["type"] != "http.request":
@@ -177,36 +132,15 @@ class BodyLimit:
                 break
         replay = [{"type": "http.request", "body": b"".join(chunks), "more_body": False}]
 
-        async def replayed():
+        async def replayed() -> Message:
             return replay.pop() if replay else await receive()
 
         return await self.app(scope, replayed, send)
 
 
-def _error(status: int, detail: str, errors: list | None = None, headers: dict | None = None) -> JSONResponse:
-    return JSONResponse({"detail": detail, "errors": errors or []}, status_code=status, headers=headers)
-
-
-def _request_validation_items(exc: RequestValidationError) -> list[dict[str, str]]:
-    items = []
-    for e in exc.errors():
-        loc = list(e.get("loc", ()))
-        if loc and loc[0] in ("body", "query", "path", "header", "cookie"):
-            where = loc.pop(0)
-            if where == "body" and e.get("type") == "json_invalid":
-                loc = []
-        field = ".".join(str(p) for p in loc) or "body"
-        msg = str(e.get("msg", "invalid")).removeprefix("Value error, ")
-        value = e.get("input")
-        if e.get("type") == "json_invalid":
-            ctx = e.get("ctx") or {}
-            msg = f"not valid JSON: {ctx.get('error', msg)}"
-        elif value is not None and not isinstance(value, (dict, list)):
-            text = repr(value)
-            if len(text) <= 60:
-                msg = f"{msg} (got {text})"
-        items.append({"field": field, "message": msg})
-    return items
+def _error(status: int, detail: str, errors: list[dict[str, str]] | None = None,
+           headers: dict[str, str] | None = None) -> JSONResponse:
+    return JSONResponse(error_body(detail, errors), status_code=status, headers=headers)
 
 
 def _install_handlers(app: FastAPI) -> None:
@@ -216,7 +150,7 @@ def _install_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(_request: Request, exc: RequestValidationError):
-        items = _request_validation_items(exc)
+        items = request_validation_items(exc.errors())
         return _error(422, summary(items, "request"), items)
 
     @app.exception_handler(StarletteHTTPException)
@@ -239,14 +173,10 @@ def _install_handlers(app: FastAPI) -> None:
         return _error(500, f"internal error ({type(exc).__name__}); the service log has the details")
 
 
-def _openapi(app: FastAPI):
+def _openapi(app: FastAPI) -> Callable[[], dict[str, Any]]:
     def build() -> dict[str, Any]:
         if app.openapi_schema:
             return app.openapi_schema
-        from pydantic.json_schema import models_json_schema
-
-        from simulator.scene import Scene
-
         schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
         _, defs = models_json_schema([(Scene, "validation")], ref_template="#/components/schemas/{model}")
         comps = schema.setdefault("components", {}).setdefault("schemas", {})
@@ -266,9 +196,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     settings : Settings, optional
         Default: read from the environment (``FLUOROSIM_*``).
     """
-    from . import __version__
-    from .routes import dyes, health, jobs
-
     settings = settings or Settings()
     app = FastAPI(title="fluorosim", version=__version__, lifespan=_lifespan,
                   description="Spectra of the fluorosim database, and simulation and calibration jobs "
@@ -279,5 +206,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(health.router)
     app.include_router(dyes.router)
     app.include_router(jobs.router)
-    app.openapi = _openapi(app)
+    app.openapi = _openapi(app)  # type: ignore[method-assign]  # FastAPI's documented way to extend the schema
     return app

@@ -6,6 +6,16 @@ import os
 from typing import Annotated
 
 import typer
+import uvicorn
+from pydantic import ValidationError
+from rich.markup import escape
+
+from simulator.clitools import fail
+from simulator.errors import flatten_validation_errors
+from simulator.runners import INSTALL_HINT
+
+from .app import create_app
+from .settings import Settings
 
 
 def serve(
@@ -20,32 +30,19 @@ def serve(
     Settings come from the environment (FLUOROSIM_DATABASE_URL, FLUOROSIM_MAX_PHOTONS, ...; docs/service.md).
     The HTTP server is one process (asyncio); --workers sets how many simulation processes run jobs.
     """
-    from pydantic import ValidationError
-
-    from simulator.clitools import fail, format_validation_error
-
     if workers is not None:
         os.environ["FLUOROSIM_WORKERS"] = str(workers)
-    from .settings import Settings
-
     try:
         settings = Settings()
     except ValidationError as exc:
-        lines = [f"FLUOROSIM_{line.split(':', 1)[0].upper()}:{line.split(':', 1)[1]}" if ":" in line else line
-                 for line in format_validation_error(exc)]
+        lines = [f"FLUOROSIM_{p.field.upper()}: {p.message}" if p.field else p.message
+                 for p in flatten_validation_errors(exc)]
         fail("invalid service settings (FLUOROSIM_* environment variables):", lines)
     if settings.dask_scheduler:
-        from rich.markup import escape
-
-        from simulator.runners import INSTALL_HINT
-
         try:
-            import distributed  # noqa: F401
+            import distributed  # noqa: F401  # an optional extra (fluorosim[dask]): is it installed?
         except ImportError:
             fail(escape(f"FLUOROSIM_DASK_SCHEDULER is set ({settings.dask_scheduler}), but {INSTALL_HINT}"))
-    import uvicorn
-
-    from .app import create_app
 
     uvicorn.run(create_app(settings), host=host, port=port, log_level=log_level, timeout_graceful_shutdown=5,
                 proxy_headers=False, server_header=False)

@@ -13,9 +13,9 @@ from fastapi import Depends, Request
 
 from spectra_db import SpectraRepository
 
-from .app import ServiceState
 from .errors import Busy, InputError
 from .settings import Settings
+from .state import ServiceState
 from .store import JobStore
 
 

@@ -1,14 +1,26 @@
-"""Errors the service answers with, and their JSON form: ``{"detail": str, "errors": [{"field", "message"}]}``.
+"""Errors the service answers with, and their one JSON form (:func:`error_body`, the schema
+:class:`service.schemas.ErrorPublic`): ``{"detail": str, "errors": [{"field", "message"}]}``.
 
-Invalid input is 422 with one item per problem, naming the field by its dotted path (as the command line does,
-:func:`simulator.clitools.format_validation_error`) and the limit it broke.
+Invalid input is 422 with one item per problem, naming the field by its dotted path and the limit it broke, as the
+command line writes it: both flatten pydantic's errors with :func:`simulator.errors.flatten_validation_errors`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 from pydantic import ValidationError
+
+from simulator.errors import flatten_validation_errors
+
+REQUEST_PARTS = ("body", "query", "path", "header", "cookie")
+"""The first element of a FastAPI request-validation location: where in the request the field is."""
+
+
+def error_body(detail: str, errors: list[dict[str, str]] | None = None) -> dict[str, Any]:
+    """The JSON body of every error response."""
+    return {"detail": detail, "errors": errors or []}
 
 
 class ServiceError(Exception):
@@ -26,8 +38,8 @@ class ServiceError(Exception):
         self.headers = headers or {}
 
     def body(self) -> dict[str, Any]:
-        """The JSON body."""
-        return {"detail": self.detail, "errors": self.errors}
+        """The JSON body (:func:`error_body`)."""
+        return error_body(self.detail, self.errors)
 
 
 class InputError(ServiceError):
@@ -54,27 +66,31 @@ class Busy(ServiceError):
     status_code = 429
 
 
-def _loc(parts) -> str:
-    from simulator.clitools import LOCATION_TAGS
-
-    return ".".join(str(p) for p in parts if not (isinstance(p, str) and p in LOCATION_TAGS))
-
-
 def validation_items(exc: ValidationError, prefix: str = "") -> list[dict[str, str]]:
     """One ``{"field", "message"}`` per pydantic error: the dotted path (union tags dropped, ``prefix`` put in
-    front), the message and the offending value when short, as :func:`simulator.clitools.format_validation_error`
-    writes them."""
+    front), the message and the offending value when short (:func:`simulator.errors.flatten_validation_errors`)."""
+    return [p.item() for p in flatten_validation_errors(exc, prefix)]
+
+
+def request_validation_items(errors: Iterable[Mapping[str, Any]]) -> list[dict[str, str]]:
+    """The items of FastAPI's ``RequestValidationError``: the location's request part (body, query, ...) left out
+    of the field (a field at the body's root is ``body``), a body that is not JSON said so."""
     items = []
-    for e in exc.errors(include_url=False):
-        loc = _loc(e["loc"])
-        field = ".".join(p for p in (prefix, loc) if p)
-        msg = e["msg"].removeprefix("Value error, ")
-        value = e.get("input")
-        if value is not None and not isinstance(value, (dict, list)):
-            text = repr(value)
-            if len(text) <= 60:
-                msg = f"{msg} (got {text})"
-        items.append({"field": field, "message": msg})
+    for e in errors:
+        loc = list(e.get("loc", ()))
+        if loc and loc[0] in REQUEST_PARTS:
+            where = loc.pop(0)
+            if where == "body" and e.get("type") == "json_invalid":
+                loc = []
+        if e.get("type") == "json_invalid":
+            ctx = e.get("ctx") or {}
+            field = ".".join(str(p) for p in loc) or "body"
+            msg = str(e.get("msg", "invalid")).removeprefix("Value error, ")
+            items.append({"field": field, "message": f"not valid JSON: {ctx.get('error', msg)}"})
+            continue
+        # request models have no union tags: nothing is dropped from their paths
+        (problem,) = flatten_validation_errors([{**e, "loc": tuple(loc)}], drop=())
+        items.append({"field": problem.field or "body", "message": problem.message})
     return items
 
 

@@ -17,13 +17,22 @@ Runs report progress through a callback after every batch (about a second of wor
 from __future__ import annotations
 
 import hashlib
+import importlib
 import json
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from pydantic import ValidationError
+
+from simulator.api import scene_sha256, simulate
+from simulator.resolve import has_references, resolve_references
+from simulator.scene import Scene
+from simulator.stopping import rule_for
+from spectra_db import SpectraRepository
 
 from .errors import InputError, summary, validation_items
 from .settings import Settings
@@ -61,10 +70,8 @@ def _field_of(message: str) -> tuple[str, str]:
     return "", message
 
 
-def _resolve(data: dict, repo, prefix: str = "") -> dict:
+def _resolve(data: dict, repo: SpectraRepository, prefix: str = "") -> dict:
     """Resolve dye and solvent references of a raw scene with the service's database."""
-    from simulator.resolve import has_references, resolve_references
-
     if not has_references(data):
         return data
     try:
@@ -79,10 +86,8 @@ def _limit(field: str, message: str) -> InputError:
     return InputError(f"{field}: {message}", [{"field": field, "message": message}])
 
 
-def check_scene_limits(scene, settings: Settings, prefix: str = "") -> None:
+def check_scene_limits(scene: Scene, settings: Settings, prefix: str = "") -> None:
     """Refuse scenes beyond the service's limits (photons, work per photon, result size) with the limit named."""
-    from simulator.stopping import rule_for
-
     p = f"{prefix}." if prefix else ""
     cap = rule_for(scene).cap  # an adaptive run (target error or time budget) without `photons` may run to 1e9
     if cap > settings.max_photons:
@@ -100,9 +105,7 @@ def check_scene_limits(scene, settings: Settings, prefix: str = "") -> None:
                                           "service (FLUOROSIM_MAX_DETECTOR_BINS)")
 
 
-def _validate_scene(data: Any, repo, prefix: str = ""):
-    from simulator.scene import Scene
-
+def _validate_scene(data: Any, repo: SpectraRepository, prefix: str = "") -> Scene:
     if not isinstance(data, dict):
         field = prefix or ""
         raise InputError("invalid scene: a scene must be a JSON object",
@@ -118,7 +121,7 @@ def _validate_scene(data: Any, repo, prefix: str = ""):
         raise InputError(f"invalid scene: {exc}", [{"field": prefix, "message": str(exc)}]) from None
 
 
-def validate_simulation(data: Any, settings: Settings, repo) -> Submission:
+def validate_simulation(data: Any, settings: Settings, repo: SpectraRepository) -> Submission:
     """Validate a scene (resolving dyes and solvents with ``repo``) and the service's limits.
 
     Raises
@@ -126,8 +129,6 @@ def validate_simulation(data: Any, settings: Settings, repo) -> Submission:
     InputError
         With one item per problem, naming the field and the limit.
     """
-    from simulator.api import scene_sha256
-
     scene = _validate_scene(data, repo)
     check_scene_limits(scene, settings)
     return Submission(kind="simulation", request=scene.model_dump_json(), cache_key=scene_sha256(scene),
@@ -141,9 +142,6 @@ def run_simulation(request: str, progress: Callable[[float, str | None], None], 
     ``progress(fraction, stage)`` is called after every batch; it raises to stop the run. ``runner``: where the
     chunks run (:func:`simulator.simulate`; default this process).
     """
-    from simulator.api import simulate
-    from simulator.scene import Scene
-
     scene = Scene.model_validate_json(request)
     result = simulate(scene, threads=threads, progress=lambda done, total: progress(done / max(total, 1), None),
                       runner=runner)
@@ -157,8 +155,6 @@ _calibration_checked: list[str | None] = []
 def calibration_unavailable() -> str | None:
     """Why calibration jobs cannot run here (the module or one of its dependencies is missing), or None."""
     if not _calibration_checked:
-        import importlib
-
         try:
             importlib.import_module(CALIBRATION_MODULE)
             _calibration_checked.append(None)
@@ -172,7 +168,7 @@ def _calibration_photons(spec) -> int:
     return spec.photons() * (spec.design_points() + spec.holdout_points()) + spec.best_fit_photons()
 
 
-def validate_calibration(spec: dict, data: str, settings: Settings, repo) -> Submission:
+def validate_calibration(spec: dict, data: str, settings: Settings, repo: SpectraRepository) -> Submission:
     """Validate a calibration spec and its lab data (needs :mod:`simulator.calibration`).
 
     Raises
@@ -180,7 +176,7 @@ def validate_calibration(spec: dict, data: str, settings: Settings, repo) -> Sub
     InputError
         The spec or the data is invalid, or the calibration needs more photons than the service allows.
     """
-    from simulator.api import scene_sha256
+    # an optional module (calibration_unavailable): imported when a calibration is submitted
     from simulator.calibration import LabDataError, SpecError, load_spec, parse_lab_data
 
     raw = dict(spec)
@@ -224,10 +220,6 @@ def validate_calibration(spec: dict, data: str, settings: Settings, repo) -> Sub
 
 def _plain(x):
     """JSON data from numpy and pydantic values; NaN and infinity become None (results are strict JSON)."""
-    import math
-
-    import numpy as np
-
     if isinstance(x, dict):
         return {str(k): _plain(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
@@ -271,6 +263,7 @@ def run_calibration(spec: dict, data_csv: str, progress: Callable[[str, int, int
     ImportError
         The calibration module is not installed.
     """
+    # an optional module (calibration_unavailable): imported when a calibration job runs
     from simulator.calibration import calibrate, parse_lab_data
 
     def report(stage: str, done: int, total: int) -> None:

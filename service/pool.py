@@ -25,6 +25,9 @@ import socket
 from datetime import timedelta
 
 from .models import utcnow
+from .settings import Settings
+from .store import JobStore
+from .worker import worker_main
 
 log = logging.getLogger("fluorosim.service")
 
@@ -32,7 +35,7 @@ log = logging.getLogger("fluorosim.service")
 class WorkerPool:
     """``settings.workers`` worker processes (:func:`service.worker.worker_main`) and their supervisor."""
 
-    def __init__(self, settings, store):
+    def __init__(self, settings: Settings, store: JobStore):
         self.settings = settings
         self.store = store
         self.ctx = mp.get_context("spawn")
@@ -57,8 +60,6 @@ class WorkerPool:
         return f"{socket.gethostname()[:60]}:{p.pid}:{index}"
 
     def _spawn(self, index: int) -> None:
-        from .worker import worker_main
-
         p = self.ctx.Process(target=worker_main, name=f"fluorosim-worker-{index}", daemon=True,
                              args=(index, self.settings.model_dump_json(), self.ready_queue, self.wake, os.getpid()))
         p.start()

@@ -14,11 +14,7 @@ from typing import Annotated
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-
-def _default_url() -> str:
-    from spectra_db.engine import default_url
-
-    return default_url()
+from spectra_db.engine import default_url
 
 
 class Settings(BaseSettings):
@@ -77,7 +73,7 @@ class Settings(BaseSettings):
 
     model_config = SettingsConfigDict(env_prefix="FLUOROSIM_", extra="ignore")
 
-    database_url: Annotated[str, Field(min_length=1, default_factory=_default_url)]
+    database_url: Annotated[str, Field(min_length=1, default_factory=default_url)]
     workers: Annotated[int, Field(ge=0, le=64)] = 1
     threads_per_job: Annotated[int, Field(ge=1, le=256)] = 1
     max_photons: Annotated[int, Field(ge=1)] = 100_000_000

@@ -17,6 +17,7 @@ threads or locks inherited from the HTTP process). A worker
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import os
 import signal
@@ -24,6 +25,19 @@ import socket
 import sys
 import time
 import traceback
+from multiprocessing.queues import Queue
+from multiprocessing.synchronize import Event
+
+import numba
+from sqlalchemy.exc import OperationalError
+
+from simulator.api import simulate, warmup
+from simulator.runners import RunnerUnavailable, resolve_runner
+from spectra_db.engine import get_engine
+
+from .jobs import JobCancelled, JobStopped, execute
+from .settings import Settings
+from .store import Claimed, JobStore
 
 REPORT_EVERY_S = 0.3
 """Least time between two progress writes of one job (a batch lasts about a second)."""
@@ -52,8 +66,6 @@ def _die_with_parent() -> None:
     if not sys.platform.startswith("linux"):
         return
     try:
-        import ctypes
-
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except OSError:
@@ -62,8 +74,6 @@ def _die_with_parent() -> None:
 
 def warm_up() -> float:
     """Compile or load both estimators' kernels; returns the seconds taken."""
-    from simulator.api import simulate, warmup
-
     t0 = time.perf_counter()
     warmup()
     simulate(PATH_WARMUP_SCENE)
@@ -82,7 +92,7 @@ class Reporter:
     :class:`ParentGone` when the service process died.
     """
 
-    def __init__(self, store, job_id: str, worker: str, parent_pid: int, max_seconds: float):
+    def __init__(self, store: JobStore, job_id: str, worker: str, parent_pid: int, max_seconds: float):
         self.store, self.job_id, self.worker, self.parent_pid = store, job_id, worker, parent_pid
         self.max_seconds = max_seconds
         self.t0 = time.monotonic()
@@ -95,8 +105,6 @@ class Reporter:
         return self.cancel
 
     def __call__(self, fraction: float, stage: str | None = None) -> None:
-        from .jobs import JobCancelled, JobStopped
-
         if os.getppid() != self.parent_pid:
             raise ParentGone("the service process is gone")
         now = time.monotonic()
@@ -106,8 +114,6 @@ class Reporter:
         if now - self.last < REPORT_EVERY_S and fraction < 1.0:
             return
         self.last = now
-        from sqlalchemy.exc import OperationalError
-
         try:
             answer = self.store.report(self.job_id, self.worker, fraction, stage)
         except OperationalError:  # the database briefly locked: report at the next batch
@@ -120,10 +126,8 @@ class Reporter:
             raise JobCancelled("cancelled on request")
 
 
-def _finish(store, job_id: str, worker: str, status: str, attempts: int = 5, **kw) -> bool:
+def _finish(store: JobStore, job_id: str, worker: str, status: str, attempts: int = 5, **kw: str | None) -> bool:
     """``store.finish`` that rides out a database briefly locked or unreachable (a result is not given up for it)."""
-    from sqlalchemy.exc import OperationalError
-
     for i in range(attempts):
         try:
             return store.finish(job_id, worker, status, **kw)
@@ -134,11 +138,10 @@ def _finish(store, job_id: str, worker: str, status: str, attempts: int = 5, **k
     return False
 
 
-def run_one(store, claimed, worker: str, parent_pid: int, settings, runner=None) -> str:
+def run_one(store: JobStore, claimed: Claimed, worker: str, parent_pid: int, settings: Settings,
+            runner: object = None) -> str:
     """Run a claimed job to its end and store the outcome; returns the final status (the job runs on
     ``runner``: this process by default, the Dask cluster of ``FLUOROSIM_DASK_SCHEDULER`` if set)."""
-    from .jobs import JobCancelled, JobStopped, execute
-
     log = logging.getLogger("fluorosim.worker")
     rep = Reporter(store, claimed.id, worker, parent_pid, settings.max_job_seconds)
     try:
@@ -161,12 +164,10 @@ def run_one(store, claimed, worker: str, parent_pid: int, settings, runner=None)
     return "succeeded" if ok else "dropped"
 
 
-def _connect_cluster(settings, index: int, ready_queue, parent_pid: int):
+def _connect_cluster(settings: Settings, index: int, ready_queue: Queue, parent_pid: int) -> object:
     """Connect to ``FLUOROSIM_DASK_SCHEDULER``, retrying every ``cluster_retry_s`` while the scheduler is out of
     reach; each failure is reported to the pool (``GET /ready`` shows it) instead of ending the process, which the
     pool would only restart. Returns the runner, or None when the service has stopped meanwhile."""
-    from simulator.runners import RunnerUnavailable, resolve_runner
-
     while os.getppid() == parent_pid:
         try:
             return resolve_runner(settings.dask_scheduler)[0]
@@ -180,13 +181,11 @@ def _connect_cluster(settings, index: int, ready_queue, parent_pid: int):
     return None
 
 
-def worker_main(index: int, settings_json: str, ready_queue, wake, parent_pid: int) -> None:
+def worker_main(index: int, settings_json: str, ready_queue: Queue, wake: Event, parent_pid: int) -> None:
     """Entry point of a worker process (see the module docstring)."""
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group; the service stops workers
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s worker %(process)d %(levelname)s %(message)s")
-    from .settings import Settings
-
     settings = Settings.model_validate_json(settings_json)
     if settings.worker_nice:
         try:
@@ -194,14 +193,8 @@ def worker_main(index: int, settings_json: str, ready_queue, wake, parent_pid: i
         except OSError:
             pass
     os.environ["FLUOROSIM_DATABASE_URL"] = settings.database_url
-    import numba
-
     numba.set_num_threads(max(1, min(settings.threads_per_job, numba.config.NUMBA_NUM_THREADS)))
     settings = settings.model_copy(update={"threads_per_job": numba.get_num_threads()})
-    from spectra_db.engine import get_engine
-
-    from .store import JobStore
-
     store = JobStore(get_engine(settings.database_url))
     name = worker_name(index)
     runner = None

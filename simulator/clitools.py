@@ -6,29 +6,17 @@ import typer
 from pydantic import ValidationError
 from rich.console import Console
 
-from .scene import UNION_TAGS
+from .errors import flatten_validation_errors
 
 err = Console(stderr=True)
 
 EXIT_BAD_INPUT = 2
-LOCATION_TAGS = {"slab", "cuvette", *UNION_TAGS}
-"""Union tags pydantic puts into error locations; dropped so that a location reads as the field's path."""
 
 
 def format_validation_error(exc: ValidationError) -> list[str]:
-    """One line per error: the dotted field path, the message, and the offending value when short."""
-    lines = []
-    for e in exc.errors(include_url=False):
-        loc = ".".join(str(p) for p in e["loc"] if not (isinstance(p, str) and p in LOCATION_TAGS))
-        msg = e["msg"].removeprefix("Value error, ")
-        value = e.get("input")
-        shown = ""
-        if value is not None and not isinstance(value, (dict, list)):
-            text = repr(value)
-            if len(text) <= 60:
-                shown = f" (got {text})"
-        lines.append(f"{loc}: {msg}{shown}" if loc else f"{msg}{shown}")
-    return lines
+    """One line per error: the dotted field path, the message, and the offending value when short
+    (:func:`simulator.errors.flatten_validation_errors`)."""
+    return [p.line for p in flatten_validation_errors(exc)]
 
 
 def fail(message: str, details: list[str] = ()) -> None:

@@ -21,12 +21,14 @@ import numpy as np
 from fastapi import APIRouter, Header, Query, Response
 from pydantic import ValidationError
 
-from spectra_db.repository import RecordExists, RecordNotFound, SpectraError, SpectrumNotFound
+from spectra_db import RecordExists, RecordNotFound, SpectraError, SpectraRepository, SpectrumNotFound, resample
+from spectra_db.importers import build_fluorophore
 from spectra_db.schemas import KINDS, ROLES, RecordPublic, SpectrumPublic
 
 from ..deps import RepoDep, SettingsDep, StateDep
 from ..errors import Conflict, InputError, NotFound, summary, validation_items
 from ..schemas import DyeCreate, DyeSpectraPublic, ErrorPublic, Resampling, SpectrumFile
+from ..state import ServiceState
 
 router = APIRouter(tags=["dyes"])
 
@@ -82,7 +84,7 @@ def list_dyes(
     return out
 
 
-def _get(repo, record_id: str, version: int | None) -> RecordPublic:
+def _get(repo: SpectraRepository, record_id: str, version: int | None) -> RecordPublic:
     try:
         return repo.get(record_id, version)
     except RecordNotFound as exc:
@@ -150,7 +152,7 @@ LATEST_TTL_S = 1.0
 by another process, e.g. ``fluorosim dyes import``, is seen within this time)."""
 
 
-async def _latest(state, repo, record_id: str) -> int:
+async def _latest(state: ServiceState, repo: SpectraRepository, record_id: str) -> int:
     hit = state.latest_versions.get(record_id)
     now = time.monotonic()
     if hit is not None and now - hit[1] < LATEST_TTL_S:
@@ -162,7 +164,8 @@ async def _latest(state, repo, record_id: str) -> int:
     return versions[-1]
 
 
-def _build_spectra(repo, record_id: str, version: int, role, variant, grid, resampling, csv: bool) -> bytes:
+def _build_spectra(repo: SpectraRepository, record_id: str, version: int, role: str | None, variant: str | None,
+                   grid: np.ndarray | None, resampling: Resampling | None, csv: bool) -> bytes:
     rec = _get(repo, record_id, version)
     chosen = [s for s in rec.spectra if (role is None or s.role == role) and (variant is None or s.variant == variant)]
     if role is not None and not chosen:
@@ -172,8 +175,6 @@ def _build_spectra(repo, record_id: str, version: int, role, variant, grid, resa
             raise NotFound(str(exc)) from None
     spectra = [repo.spectrum(record_id, s.role, s.variant, version) for s in chosen]
     if grid is not None:
-        from spectra_db import resample
-
         g = grid.tolist()
         spectra = [s.model_copy(update={"wavelength_nm": g, "values": resample(s.wavelength_nm, s.values, grid)[0]
                                         .tolist(), "n_points": len(g)}) for s in spectra]
@@ -242,8 +243,6 @@ def _file_name(f: SpectrumFile, role: str) -> str:
 def import_dye(body: DyeCreate, repo: RepoDep, state: StateDep, response: Response):
     """Import a fluorophore from its excitation and emission spectra, with the validation of
     ``fluorosim dyes import`` (one transaction; an existing id needs ``new_version``; old versions never change)."""
-    from spectra_db.importers import build_fluorophore
-
     with tempfile.TemporaryDirectory(prefix="fluorosim-import-") as tmp:
         paths = {}
         for role, f in (("excitation", body.excitation), ("emission", body.emission)):

@@ -7,6 +7,7 @@ from fastapi.responses import JSONResponse
 
 from ..deps import StateDep
 from ..schemas import HealthPublic, ReadyPublic
+from ..version import __version__
 
 router = APIRouter(tags=["health"])
 
@@ -14,8 +15,6 @@ router = APIRouter(tags=["health"])
 @router.get("/health", response_model=HealthPublic)
 def health() -> HealthPublic:
     """200 while the process runs."""
-    from .. import __version__
-
     return HealthPublic(status="ok", version=__version__)
 
 
@@ -24,7 +23,7 @@ def health() -> HealthPublic:
                                                                   "workers are warming up, or they cannot reach "
                                                                   "their Dask cluster yet (`problems`; "
                                                                   "`Retry-After`)."}})
-def ready(state: StateDep):
+def ready(state: StateDep) -> ReadyPublic | JSONResponse:
     """200 once the database is migrated and every worker has compiled (or loaded) the kernels; 503 before."""
     pool = state.pool
     body = ReadyPublic(

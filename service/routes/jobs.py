@@ -13,15 +13,22 @@ import asyncio
 import functools
 import json
 import time
+from collections.abc import AsyncIterator
 from typing import Annotated, Literal
+from urllib.parse import urlencode
 
 from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import StreamingResponse
 
+from simulator.api import package_version
+
 from ..deps import JsonBody, RepoDep, SettingsDep, StateDep, StoreDep
 from ..errors import Busy, Conflict, NotFound, ServiceError
+from ..jobs import Submission, calibration_unavailable, validate_calibration, validate_simulation
+from ..plot import result_csv, result_png
 from ..schemas import CalibrationCreate, ErrorPublic, JobKind, JobLinks, JobPage, JobPublic, JobResultPublic, JobStatus
-from ..store import JobNotFound, JobRow, JobStateError
+from ..state import ServiceState
+from ..store import JobNotFound, JobRow, JobStateError, JobStore
 
 router = APIRouter(tags=["jobs"])
 
@@ -49,7 +56,7 @@ def public(row: JobRow, cached: bool = False) -> JobPublic:
                                     plot=f"{base}/plot.png", cancel=f"{base}/cancel"))
 
 
-def _row(store, job_id: str) -> JobRow:
+def _row(store: JobStore, job_id: str) -> JobRow:
     try:
         return store.get(job_id)
     except JobNotFound as exc:
@@ -59,12 +66,10 @@ def _row(store, job_id: str) -> JobRow:
 @functools.cache
 def code_version() -> str:
     """The installed fluorosim version (cached: reading package metadata costs milliseconds)."""
-    from simulator.api import package_version
-
     return package_version()
 
 
-def _submit(sub, state, store, response: Response) -> JobPublic:
+def _submit(sub: Submission, state: ServiceState, store: JobStore, response: Response) -> JobPublic:
     version = code_version()
     same = store.find_same(sub.kind, sub.cache_key, version)
     if same is not None:
@@ -92,8 +97,6 @@ def submit_simulation(data: JsonBody, state: StateDep, store: StoreDep, repo: Re
     """Queue a simulation of a scene (202, ``Location: /jobs/{id}``). The scene is validated as
     ``fluorosim simulate`` validates it, plus this service's limits (photons, interactions per photon, result
     size)."""
-    from ..jobs import validate_simulation
-
     return _submit(validate_simulation(data, settings, repo), state, store, response)
 
 
@@ -104,8 +107,6 @@ def submit_calibration(body: CalibrationCreate, state: StateDep, store: StoreDep
                        settings: SettingsDep, response: Response):
     """Queue a calibration of a scene against lab data (202, ``Location: /jobs/{id}``); 501 where the
     calibration module (``simulator.calibration``) is not installed."""
-    from ..jobs import calibration_unavailable, validate_calibration
-
     why = calibration_unavailable()
     if why is not None:
         raise ServiceError(why, status_code=501)
@@ -124,8 +125,6 @@ def list_jobs(store: StoreDep, request: Request,
                              offset=offset)
     nxt = None
     if offset + len(rows) < total:
-        from urllib.parse import urlencode
-
         params = [(k, v) for k, v in request.query_params.multi_items() if k not in ("limit", "offset")]
         nxt = "/jobs?" + urlencode([*params, ("limit", str(limit)), ("offset", str(offset + limit))])
     return JobPage(items=[public(r) for r in rows], total=total, limit=limit, offset=offset, next=nxt)
@@ -151,7 +150,7 @@ async def job_events(job_id: str, store: StoreDep, state: StateDep):
     first = await asyncio.to_thread(_row, store, job_id)
     poll = state.settings.poll_interval_s
 
-    async def stream():
+    async def stream() -> AsyncIterator[str]:
         yield "retry: 2000\n\n"
         row, last, n, sent_at = first, None, 0, time.monotonic()
         while True:
@@ -177,7 +176,7 @@ async def job_events(job_id: str, store: StoreDep, state: StateDep):
                              headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
 
 
-def _result(store, job_id: str) -> tuple[JobRow, str]:
+def _result(store: JobStore, job_id: str) -> tuple[JobRow, str]:
     row = _row(store, job_id)
     try:
         return row, store.result(job_id)
@@ -199,8 +198,6 @@ def job_result(job_id: str, store: StoreDep, state: StateDep, format: Literal["j
     if format == "csv":
         if row.kind != "simulation":
             raise Conflict(f"job '{job_id}' is a {row.kind}: only simulation results have detector spectra as CSV")
-        from ..plot import result_csv
-
         key = ("csv", job_id)
         data = state.plot_cache.get(key)
         if data is None:
@@ -225,8 +222,6 @@ def job_plot(job_id: str, store: StoreDep, state: StateDep):
         row, body = _result(store, job_id)
         if row.kind != "simulation":
             raise Conflict(f"job '{job_id}' is a {row.kind}: only simulations have a plot")
-        from ..plot import result_png
-
         data = result_png(job_id, body)
         state.plot_cache.put(key, data)
     return Response(data, media_type="image/png")
