@@ -12,8 +12,9 @@ resample(wavelength_nm, values, grid_nm)
 """
 
 from .engine import default_url, get_engine
-from .repository import RecordExists, RecordNotFound, SpectraError, SpectraRepository, SpectrumNotFound
+from .errors import DatabaseTooNew, RecordExists, RecordNotFound, SpectraError, SpectrumNotFound
+from .repository import SpectraRepository
 from .resample import resample
 
-__all__ = ["RecordExists", "RecordNotFound", "SpectraError", "SpectraRepository", "SpectrumNotFound",
-           "default_url", "get_engine", "resample"]
+__all__ = ["DatabaseTooNew", "RecordExists", "RecordNotFound", "SpectraError", "SpectraRepository",
+           "SpectrumNotFound", "default_url", "get_engine", "resample"]

@@ -15,6 +15,11 @@ from rich.table import Table
 
 from simulator.clitools import err, fail, format_validation_error
 
+from .errors import DatabaseTooNew, SpectraError
+from .importers import build_fluorophore, relative_to_extinction
+from .plot import plot_record
+from .repository import SpectraRepository
+
 app = typer.Typer(no_args_is_help=True, help="Measured dye, protein and solvent spectra (the spectra database).")
 out = Console()
 if not out.is_terminal:  # piped or captured: do not squeeze tables into 80 columns
@@ -30,17 +35,13 @@ class ExcitationKind(str, Enum):
 
 def _repo():
     """The repository, or a clean exit (status 2) when the database cannot be opened."""
-    from .migrate import DatabaseTooNew
-
     try:
         return _open_repo()
     except DatabaseTooNew as exc:
         fail(str(exc))
 
 
-def _open_repo():
-    from .repository import SpectraRepository
-
+def _open_repo() -> SpectraRepository:
     return SpectraRepository()
 
 
@@ -82,9 +83,6 @@ def list_(
 
 def _molar_extinction(rec, spectra) -> dict | None:
     """The molar extinction spectrum a scene would use: the excitation, scaled when it is relative."""
-    from .importers import relative_to_extinction
-    from .repository import SpectraError
-
     exc = next((s for s in spectra if s.role == "excitation" and s.is_default), None)
     if exc is None:
         return None
@@ -111,8 +109,6 @@ def show(
     plot: Annotated[Path | None, typer.Option(help="Plot the spectra to this PNG file.")] = None,
 ) -> None:
     """Show one record: its values, provenance and spectra."""
-    from .repository import SpectraError
-
     repo = _repo()
     try:
         rec = repo.get(record_id, version)
@@ -141,8 +137,6 @@ def show(
                           s.license[:30])
         out.print(table)
     if plot is not None:
-        from .plot import plot_record
-
         try:
             plot_record(rec, spectra, plot)
         except OSError as exc:
@@ -176,9 +170,6 @@ def import_(
     = False,
 ) -> None:
     """Import a fluorophore from its measured excitation and emission spectra (one transaction)."""
-    from .importers import build_fluorophore
-    from .repository import SpectraError
-
     try:
         create = build_fluorophore(
             record_id=record_id, name=name, kind=kind, solvent=solvent, excitation=excitation,

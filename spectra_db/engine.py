@@ -10,10 +10,17 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 from pathlib import Path
 
+from platformdirs import user_data_dir
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import make_url
+from sqlalchemy.exc import DBAPIError
+
+from .errors import SpectraError
+from .migrate import upgrade
+from .seed import seed_catalog
 
 ENV_URL = "FLUOROSIM_DATABASE_URL"
 _engines: dict[str, Engine] = {}
@@ -26,8 +33,6 @@ def default_url() -> str:
     url = os.environ.get(ENV_URL)
     if url:
         return url
-    from platformdirs import user_data_dir
-
     folder = Path(user_data_dir("fluorosim", appauthor=False))
     return f"sqlite:///{folder / 'spectra.db'}"
 
@@ -68,14 +73,6 @@ def get_engine(url: str | None = None) -> Engine:
 
 def _prepare(engine: Engine, attempts: int = 5) -> None:
     """Migrate and seed; another process doing the same at the same moment makes one attempt fail, so retry."""
-    import time
-
-    from sqlalchemy.exc import DBAPIError
-
-    from .migrate import upgrade
-    from .repository import SpectraError
-    from .seed import seed_catalog
-
     for attempt in range(attempts):
         try:
             upgrade(engine)

@@ -15,12 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .repository import SpectraError
-from .schemas import IMPORT_RANGE_NM
+from .errors import SpectraError, SpectrumFileError
+from .schemas import IMPORT_RANGE_NM, RecordCreate, SpectrumCreate
 
-
-class SpectrumFileError(SpectraError, ValueError):
-    """A spectrum file that cannot be imported; the message names the file, row and rule."""
+__all__ = ["ParsedSpectrum", "SpectrumFileError", "build_fluorophore", "detect_units", "read_csv", "read_json",
+           "read_spectrum", "relative_to_extinction"]
 
 
 @dataclass
@@ -229,7 +228,7 @@ def build_fluorophore(*, record_id: str, name: str, excitation, excitation_kind:
                       quantum_yield: float | None, extinction_peak: float | None = None,
                       extinction_peak_nm: float | None = None, kind: str = "dye", solvent: str | None = None,
                       origin: str = "user import", license: str = "unstated", excitation_column: str | None = None,
-                      emission_column: str | None = None, clip_negative: bool = False):
+                      emission_column: str | None = None, clip_negative: bool = False) -> RecordCreate:
     """Read a fluorophore's excitation and emission files into a :class:`~spectra_db.schemas.RecordCreate`.
 
     ``excitation_kind`` states the units of the excitation file: ``"molar_extinction"`` (M^-1 cm^-1; the peak
@@ -237,8 +236,6 @@ def build_fluorophore(*, record_id: str, name: str, excitation, excitation_kind:
     ``extinction_peak`` at ``extinction_peak_nm`` when used in a scene; without ``extinction_peak`` the record is
     stored and listed as lacking it). Units the files state themselves must agree with this.
     """
-    from .schemas import RecordCreate, SpectrumCreate
-
     if excitation_kind not in ("molar_extinction", "relative"):
         raise SpectrumFileError(f"excitation kind must be 'molar_extinction' or 'relative' (got {excitation_kind!r})")
     ex = _read_role(excitation, excitation_column, ("ex", "abs", "excitation", "absorption", "1p"), clip_negative)

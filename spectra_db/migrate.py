@@ -6,7 +6,13 @@ from pathlib import Path
 
 from alembic import command
 from alembic.config import Config
+from alembic.runtime.migration import MigrationContext
+from alembic.script import ScriptDirectory
 from sqlalchemy import Engine
+
+from .errors import DatabaseTooNew
+
+__all__ = ["MIGRATIONS", "DatabaseTooNew", "alembic_config", "upgrade"]
 
 MIGRATIONS = Path(__file__).with_name("migrations")
 
@@ -26,9 +32,6 @@ def upgrade(engine: Engine, revision: str = "head") -> None:
     A database migrated by a newer fluorosim (a revision these migrations do not know) is refused with a clear
     error instead of being touched: nothing already stored is changed.
     """
-    from alembic.runtime.migration import MigrationContext
-    from alembic.script import ScriptDirectory
-
     cfg = alembic_config(engine)
     known = {s.revision for s in ScriptDirectory.from_config(cfg).walk_revisions()}
     with engine.connect() as conn:
@@ -41,13 +44,3 @@ def upgrade(engine: Engine, revision: str = "head") -> None:
             f"({', '.join(sorted(known))}): upgrade fluorosim, or set FLUOROSIM_DATABASE_URL to another database"
         )
     command.upgrade(cfg, revision)
-
-
-def _error_base():
-    from .repository import SpectraError
-
-    return SpectraError
-
-
-class DatabaseTooNew(_error_base()):
-    """The database was migrated by a newer fluorosim."""

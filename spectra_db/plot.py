@@ -4,10 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .importers import relative_to_extinction
+from .schemas import RecordPublic, SpectrumPublic
 
-def plot_record(rec, spectra, path: Path) -> None:
+
+def plot_record(rec: RecordPublic, spectra: list[SpectrumPublic], path: Path) -> None:
     """Plot a record's spectra to a PNG: absorption-like spectra on the left axis, emission (normalised) right."""
-    import matplotlib
+    import matplotlib  # start-up laziness: matplotlib loads only when a plot is asked for
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -17,8 +20,6 @@ def plot_record(rec, spectra, path: Path) -> None:
     for s in spectra:
         label = f"{s.role} ({s.variant}, {s.units})"
         if s.role == "excitation" and s.units == "relative" and rec.extinction_peak_per_M_per_cm:
-            from .importers import relative_to_extinction
-
             values = relative_to_extinction(s.wavelength_nm, s.values, rec.extinction_peak_per_M_per_cm,
                                             rec.extinction_peak_nm)
             left.plot(s.wavelength_nm, values, label=f"{s.role} ({s.variant}, scaled to M^-1 cm^-1)")

@@ -6,41 +6,19 @@ refused unless a new version is asked for; old versions are never changed.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
 from datetime import datetime, timezone
 
-import numpy as np
 from sqlalchemy import Engine, func, select
-from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, selectinload
 
 from .engine import get_engine
-from .models import Meta, Record, Spectrum
-from .schemas import RecordCreate, RecordPublic, SpectrumCreate, SpectrumInfo, SpectrumPublic
+from .errors import RecordExists, RecordNotFound, SpectraError, SpectrumNotFound
+from .models import Record, Spectrum
+from .records import array, insert_record, read_meta, write_meta
+from .schemas import RecordCreate, RecordPublic, SpectrumInfo, SpectrumPublic
 
-
-class SpectraError(Exception):
-    """Base class of the database's errors (their message is meant for users)."""
-
-
-class RecordNotFound(SpectraError, LookupError):
-    """No record with that id (or version)."""
-
-
-class RecordExists(SpectraError):
-    """A record with that id exists and no new version was asked for."""
-
-
-class SpectrumNotFound(SpectraError, LookupError):
-    """The record has no spectrum of that role (or variant)."""
-
-
-def _blob(values: Iterable[float]) -> bytes:
-    return np.asarray(list(values), dtype="<f8").tobytes()
-
-
-def _array(blob: bytes) -> np.ndarray:
-    return np.frombuffer(blob, dtype="<f8")
+__all__ = ["RecordExists", "RecordNotFound", "SpectraError", "SpectraRepository", "SpectrumNotFound",
+           "missing_for_simulation"]
 
 
 def missing_for_simulation(rec: Record) -> list[str]:
@@ -67,7 +45,7 @@ def _utc(t: datetime) -> datetime:
 
 
 def _info(s: Spectrum) -> dict:
-    w = _array(s.wavelength_nm)
+    w = array(s.wavelength_nm)
     return {"role": s.role, "variant": s.variant, "is_default": s.is_default, "units": s.units,
             "n_points": s.n_points, "range_nm": (float(w[0]), float(w[-1])), "quantity": s.quantity,
             "origin": s.origin, "repository": s.repository, "path": s.path, "commit": s.commit,
@@ -149,18 +127,17 @@ class SpectraRepository:
                 if chosen is None:
                     raise SpectrumNotFound(f"'{record_id}' has no {role} variant '{variant}'; variants: "
                                            f"{', '.join(s.variant for s in of_role)}")
-            return SpectrumPublic(**_info(chosen), wavelength_nm=_array(chosen.wavelength_nm).tolist(),
-                                  values=_array(chosen.values).tolist())
+            return SpectrumPublic(**_info(chosen), wavelength_nm=array(chosen.wavelength_nm).tolist(),
+                                  values=array(chosen.values).tolist())
 
     def get_meta(self, key: str) -> str | None:
         """A value of the meta table."""
         with Session(self.engine) as session:
-            row = session.get(Meta, key)
-            return row.value if row else None
+            return read_meta(session, key)
 
     # ------------------------------------------------------------------ writes
     def add(self, create: RecordCreate, *, new_version: bool = False, shipped: bool = False) -> RecordPublic:
-        """Store a record and its spectra in one transaction.
+        """Store a record and its spectra in one transaction (:func:`spectra_db.records.insert_record`).
 
         Raises
         ------
@@ -168,41 +145,9 @@ class SpectraRepository:
             When ``create.id`` exists and ``new_version`` is False.
         """
         with Session(self.engine) as session, session.begin():
-            current = session.scalar(select(func.max(Record.version)).where(Record.record_id == create.id))
-            if current is not None and not new_version:
-                raise RecordExists(f"'{create.id}' exists (version {current}); ask for a new version to add one "
-                                   "(it never overwrites)")
-            rec = Record(
-                record_id=create.id, version=(current or 0) + 1, name=create.name, kind=create.kind,
-                solvent=create.solvent, extinction_peak_per_M_per_cm=create.extinction_peak_per_M_per_cm,
-                extinction_peak_nm=create.extinction_peak_nm, quantum_yield=create.quantum_yield,
-                excitation_max_nm=create.excitation_max_nm, emission_max_nm=create.emission_max_nm,
-                origin=create.origin, license=create.license, reference=create.reference, notes=create.notes,
-                shipped=shipped,
-            )
-            rec.spectra = [_spectrum_row(s) for s in create.spectra]
-            session.add(rec)
-            try:
-                session.flush()
-            except IntegrityError as exc:
-                # validation rules out duplicate spectra, so this is a concurrent writer taking the same version;
-                # say what the database refused either way (the transaction is rolled back)
-                raise SpectraError(f"the database refused '{create.id}' (nothing was stored): "
-                                   f"{exc.orig}") from exc
-            return _public(rec)
+            return _public(insert_record(session, create, new_version=new_version, shipped=shipped))
 
     def set_meta(self, key: str, value: str) -> None:
         """Set a value of the meta table."""
         with Session(self.engine) as s, s.begin():
-            row = s.get(Meta, key)
-            if row is None:
-                s.add(Meta(key=key, value=value))
-            else:
-                row.value = value
-
-
-def _spectrum_row(s: SpectrumCreate) -> Spectrum:
-    return Spectrum(role=s.role, variant=s.variant, is_default=s.is_default, units=s.units,
-                    n_points=len(s.wavelength_nm), wavelength_nm=_blob(s.wavelength_nm), values=_blob(s.values),
-                    quantity=s.quantity, origin=s.origin, repository=s.repository, path=s.path, commit=s.commit,
-                    license=s.license, transformation=s.transformation, source_file=s.source_file)
+            write_meta(s, key, value)

@@ -15,6 +15,7 @@ from sqlalchemy.orm import Session
 
 from .importers import read_csv
 from .models import Record
+from .records import insert_record, read_meta, write_meta
 from .schemas import SHIPPED_RANGE_NM, RecordCreate, SpectrumCreate
 
 DATA = Path(__file__).with_name("data")
@@ -55,19 +56,18 @@ def catalog_records() -> list[RecordCreate]:
 
 
 def seed_catalog(engine: Engine) -> int:
-    """Insert the shipped records that are not stored yet; returns how many were added."""
-    from .repository import SpectraRepository
-
+    """Insert the shipped records that are not stored yet (one transaction each); returns how many were added."""
     version = str(load_catalog()["catalog_version"])
-    repo = SpectraRepository(engine)
-    if repo.get_meta(META_KEY) == version:
-        return 0
     with Session(engine) as session:
+        if read_meta(session, META_KEY) == version:
+            return 0
         stored = set(session.scalars(select(Record.record_id)).all())
     added = 0
     for create in catalog_records():
         if create.id not in stored:
-            repo.add(create, shipped=True)
+            with Session(engine) as session, session.begin():
+                insert_record(session, create, shipped=True)
             added += 1
-    repo.set_meta(META_KEY, version)
+    with Session(engine) as session, session.begin():
+        write_meta(session, META_KEY, version)
     return added

@@ -34,6 +34,7 @@ from sqlalchemy import func, insert, select, text
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+import spectra_db.records as records_module
 import spectra_db.repository as repository_module
 from spectra_db import RecordExists, RecordNotFound, SpectraError, SpectraRepository, SpectrumNotFound, resample
 from spectra_db.engine import get_engine
@@ -515,7 +516,7 @@ def test_failure_after_the_rows_were_flushed_leaves_the_database_unchanged(tmp_p
 def test_failure_building_a_spectrum_row_leaves_the_database_unchanged(tmp_path, monkeypatch):
     engine, repo = _fresh(tmp_path)
     before, counts = _snapshot(repo), _counts(engine)
-    real = repository_module._spectrum_row
+    real = records_module._spectrum_row
     calls = []
 
     def second_fails(s):
@@ -524,7 +525,7 @@ def test_failure_building_a_spectrum_row_leaves_the_database_unchanged(tmp_path,
             raise RuntimeError("injected failure on the second spectrum")
         return real(s)
 
-    monkeypatch.setattr(repository_module, "_spectrum_row", second_fails)
+    monkeypatch.setattr(records_module, "_spectrum_row", second_fails)
     with pytest.raises(RuntimeError, match="second spectrum"):
         repo.add(_dye("half_dye"))
     monkeypatch.undo()
