@@ -26,9 +26,9 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from simulator.scene import Scene
 from spectra_db import SpectraRepository
-from spectra_db.engine import get_engine
 
 from .errors import ServiceError, error_body, request_validation_items, summary
+from .migrate import open_engine
 from .pool import WorkerPool
 from .routes import dyes, health, jobs
 from .settings import Settings
@@ -43,7 +43,7 @@ async def _start(state: ServiceState) -> None:
     delay = 0.5
     while True:
         try:
-            engine = await asyncio.to_thread(get_engine, s.database_url)
+            engine = await asyncio.to_thread(open_engine, s.database_url)
             break
         except Exception as exc:  # unreachable or locked database: keep trying, /ready says why
             state.db_error = f"{type(exc).__name__}: {exc}"

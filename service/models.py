@@ -1,4 +1,5 @@
-"""SQLAlchemy tables of the service's jobs (created by the Alembic migration ``0002_jobs``).
+"""SQLAlchemy tables of the service's jobs (created by the service's Alembic chain,
+``service/migrations``: :mod:`service.migrate`).
 
 A *job* is one simulation or calibration request: its validated input (``request``, JSON), its state and
 progress, and timestamps. Its result lives in ``job_results`` so that listing jobs never loads results.
@@ -8,7 +9,7 @@ from __future__ import annotations
 
 from datetime import datetime, timezone
 
-from sqlalchemy import BigInteger, Boolean, DateTime, Float, ForeignKey, Integer, String, Text
+from sqlalchemy import BigInteger, Boolean, DateTime, Float, ForeignKey, Index, Integer, String, Text
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
 STATUSES = ("queued", "running", "succeeded", "failed", "cancelled")
@@ -29,6 +30,12 @@ class Job(Base):
     """A simulation or calibration job."""
 
     __tablename__ = "jobs"
+    __table_args__ = (  # those of the migration (service_0001): listing by status or kind, newest first; cache hits
+        Index("ix_jobs_status_created", "status", "created_at"),
+        Index("ix_jobs_kind_created", "kind", "created_at"),
+        Index("ix_jobs_created", "created_at"),
+        Index("ix_jobs_cache_key", "cache_key"),
+    )
 
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
     kind: Mapped[str] = mapped_column(String(20))

@@ -76,7 +76,7 @@ class Claimed:
 
 
 class JobStore:
-    """Jobs in the database behind ``engine`` (migrated: see ``spectra_db/migrations/versions/0002_jobs.py``)."""
+    """Jobs in the database behind ``engine`` (migrated by :func:`service.migrate.upgrade`: ``service/migrations``)."""
 
     def __init__(self, engine: Engine):
         self.engine = engine

@@ -33,9 +33,9 @@ from sqlalchemy.exc import OperationalError
 
 from simulator.api import simulate, warmup
 from simulator.runners import RunnerUnavailable, resolve_runner
-from spectra_db.engine import get_engine
 
 from .jobs import JobCancelled, JobStopped, execute
+from .migrate import open_engine
 from .settings import Settings
 from .store import Claimed, JobStore
 
@@ -195,7 +195,7 @@ def worker_main(index: int, settings_json: str, ready_queue: Queue, wake: Event,
     os.environ["FLUOROSIM_DATABASE_URL"] = settings.database_url
     numba.set_num_threads(max(1, min(settings.threads_per_job, numba.config.NUMBA_NUM_THREADS)))
     settings = settings.model_copy(update={"threads_per_job": numba.get_num_threads()})
-    store = JobStore(get_engine(settings.database_url))
+    store = JobStore(open_engine(settings.database_url))
     name = worker_name(index)
     runner = None
     if settings.dask_scheduler:

@@ -1,46 +1,72 @@
-"""Alembic migrations, run programmatically (no alembic.ini needed)."""
+"""Alembic migrations, run programmatically (no alembic.ini needed).
+
+Two chains share a database, each with its own version table, so that neither proposes to drop the other's tables:
+the spectra database's (``spectra_db/migrations``, version table ``alembic_version``) and the HTTP service's jobs
+(``service/migrations``, ``alembic_version_service``; :mod:`service.migrate`). Each chain's ``env.py`` compares
+only its own tables (:func:`own_tables`).
+"""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import Engine
+from sqlalchemy import Engine, MetaData
 
 from .errors import DatabaseTooNew
 
-__all__ = ["MIGRATIONS", "DatabaseTooNew", "alembic_config", "upgrade"]
+__all__ = ["MIGRATIONS", "VERSION_TABLE", "DatabaseTooNew", "alembic_config", "current_heads", "own_tables",
+           "upgrade"]
 
 MIGRATIONS = Path(__file__).with_name("migrations")
+VERSION_TABLE = "alembic_version"
+"""The spectra chain's version table (Alembic's default name: databases migrated before the split keep it)."""
 
 
-def alembic_config(engine: Engine) -> Config:
-    """An Alembic config pointing at the packaged migrations and at ``engine``."""
+def alembic_config(engine: Engine, location: Path = MIGRATIONS) -> Config:
+    """An Alembic config pointing at the migrations in ``location`` (default the spectra chain's) and at
+    ``engine``."""
     cfg = Config()
-    cfg.set_main_option("script_location", str(MIGRATIONS))
+    cfg.set_main_option("script_location", str(location))
     cfg.set_main_option("sqlalchemy.url", engine.url.render_as_string(hide_password=False).replace("%", "%%"))
     cfg.attributes["engine"] = engine
     return cfg
 
 
-def upgrade(engine: Engine, revision: str = "head") -> None:
-    """Migrate the database behind ``engine`` to ``revision``.
+def own_tables(metadata: MetaData) -> Callable[[str | None, str, dict], bool]:
+    """An Alembic ``include_name`` hook: autogenerate compares only the tables of ``metadata`` (those of another
+    chain in the same database, and its version table, are neither dropped nor altered)."""
+    def include_name(name: str | None, type_: str, _parents: dict) -> bool:
+        return type_ != "table" or name in metadata.tables
+
+    return include_name
+
+
+def current_heads(engine: Engine, version_table: str = VERSION_TABLE) -> tuple[str, ...]:
+    """The revisions the database behind ``engine`` is at in the chain of ``version_table`` (empty when none)."""
+    with engine.connect() as conn:
+        return tuple(MigrationContext.configure(conn, opts={"version_table": version_table}).get_current_heads())
+
+
+def upgrade(engine: Engine, revision: str = "head", *, location: Path = MIGRATIONS,
+            version_table: str = VERSION_TABLE, what: str = "the spectra database") -> None:
+    """Migrate the database behind ``engine`` to ``revision`` of the chain in ``location`` (default the spectra
+    chain).
 
     A database migrated by a newer fluorosim (a revision these migrations do not know) is refused with a clear
     error instead of being touched: nothing already stored is changed.
     """
-    cfg = alembic_config(engine)
+    cfg = alembic_config(engine, location)
     known = {s.revision for s in ScriptDirectory.from_config(cfg).walk_revisions()}
-    with engine.connect() as conn:
-        current = MigrationContext.configure(conn).get_current_heads()
-    unknown = [r for r in current if r not in known]
+    unknown = [r for r in current_heads(engine, version_table) if r not in known]
     if unknown:
         url = engine.url.render_as_string(hide_password=True)
         raise DatabaseTooNew(
-            f"the spectra database at {url} is at revision {', '.join(unknown)}, newer than this fluorosim knows "
+            f"{what} at {url} is at revision {', '.join(unknown)}, newer than this fluorosim knows "
             f"({', '.join(sorted(known))}): upgrade fluorosim, or set FLUOROSIM_DATABASE_URL to another database"
         )
     command.upgrade(cfg, revision)

@@ -8,16 +8,16 @@ import threading
 
 from service_support import exercise_store
 
+from service.migrate import open_engine
 from service.store import JobStore
-from spectra_db.engine import get_engine
 
 
 def test_store_state_machine_on_sqlite(tmp_path):
-    exercise_store(get_engine(f"sqlite:///{tmp_path / 'jobs.db'}"))
+    exercise_store(open_engine(f"sqlite:///{tmp_path / 'jobs.db'}"))
 
 
 def test_concurrent_claims_give_each_job_to_one_worker(tmp_path):
-    engine = get_engine(f"sqlite:///{tmp_path / 'claims.db'}")
+    engine = open_engine(f"sqlite:///{tmp_path / 'claims.db'}")
     store = JobStore(engine)
     ids = {store.create("simulation", "{}", cache_key=None, code_version="1").id for _ in range(30)}
     taken: list[str] = []

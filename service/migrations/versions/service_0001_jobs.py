@@ -1,15 +1,19 @@
 """Jobs of the HTTP service: one row per simulation or calibration job, results in their own table.
 
-Revision ID: 0002
-Revises: 0001
+The first revision of the service's own chain (version table ``alembic_version_service``). Until then these
+tables were the spectra chain's revision 0002, with the same DDL; a database migrated that way is stamped at this
+revision instead of migrated (:func:`service.migrate.upgrade`), so nothing stored changes.
+
+Revision ID: service_0001
+Revises:
 Create Date: 2026-12-20
 """
 
 import sqlalchemy as sa
 from alembic import op
 
-revision = "0002"
-down_revision = "0001"
+revision = "service_0001"
+down_revision = None
 branch_labels = None
 depends_on = None
 

@@ -1,0 +1,126 @@
+"""The jobs tables belong to the service's own Alembic chain (``service/migrations``, version table
+``alembic_version_service``), beside the spectra chain (``spectra_db/migrations``, ``alembic_version``).
+
+* A database created by the code before the split (``data/db_at_36c9c27.sql``: that commit's spectra chain at
+  revision 0002, which then created the jobs tables too; two jobs, a result and a user record, written by that
+  commit's own ``JobStore`` and ``SpectraRepository``) migrates cleanly: its jobs tables are adopted (stamped,
+  not re-created) and every stored row is unchanged.
+* Neither chain's autogenerate proposes anything on a migrated database: in particular the spectra chain does not
+  propose dropping the jobs tables (and, without its table filter, it would: checked too).
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from pathlib import Path
+
+import pytest
+from alembic.autogenerate import compare_metadata
+from alembic.runtime.migration import MigrationContext
+
+from service import migrate as service_migrate
+from service.models import Base as ServiceBase
+from service.store import JobStore
+from spectra_db import SpectraRepository, get_engine
+from spectra_db import migrate as spectra_migrate
+from spectra_db.models import Base as SpectraBase
+from spectra_db.seed import load_catalog
+
+OLD_DB = Path(__file__).parent / "data" / "db_at_36c9c27.sql"
+SUCCEEDED, QUEUED = "a9498c3842d045d89fa0ffbc9505af2a", "8887e9f9516c4cb394592f2578599c24"
+
+
+def _rows(path: Path, sql: str) -> list[tuple]:
+    con = sqlite3.connect(path)
+    try:
+        return con.execute(sql).fetchall()
+    finally:
+        con.close()
+
+
+def _old_database(tmp_path: Path) -> Path:
+    path = tmp_path / "old.db"
+    con = sqlite3.connect(path)
+    con.executescript(OLD_DB.read_text())
+    con.close()
+    return path
+
+
+def _diff(engine, metadata, version_table: str, filtered: bool = True) -> list:
+    opts = {"version_table": version_table}
+    if filtered:
+        opts["include_name"] = spectra_migrate.own_tables(metadata)
+    with engine.connect() as conn:
+        return compare_metadata(MigrationContext.configure(conn, opts=opts), metadata)
+
+
+def test_a_database_of_the_start_commit_migrates_and_keeps_everything(tmp_path):
+    path = _old_database(tmp_path)
+    queries = ["select * from jobs order by id", "select * from job_results", "select * from records",
+               "select * from spectra order by pk"]
+    before = [_rows(path, q) for q in queries]
+    assert _rows(path, "select version_num from alembic_version") == [("0002",)]
+    assert len(before[0]) == 2 and len(before[2]) == 1
+
+    engine = service_migrate.open_engine(f"sqlite:///{path}")
+    after = [_rows(path, q) for q in queries[:2]]
+    assert after == before[:2]  # the jobs and the result, byte for byte
+    user = [r for r in _rows(path, queries[2]) if r[1] == "old_user_dye"]
+    assert user == before[2]
+    assert [r for r in _rows(path, queries[3]) if r[1] == user[0][0]] == before[3]
+    assert _rows(path, "select version_num from alembic_version") == [("0002",)]
+    assert _rows(path, f"select version_num from {service_migrate.VERSION_TABLE}") == [(service_migrate.ADOPTED,)]
+
+    store = JobStore(engine)
+    assert store.result(SUCCEEDED) == '{"ledger": {"R": 0.25}}'
+    assert store.get(QUEUED).status == "queued" and store.claim("w").id == QUEUED
+    repo = SpectraRepository(engine)
+    assert repo.get("old_user_dye").name == "A dye stored by the start commit"
+    assert len(repo.list_records()) == 1 + len(load_catalog()["records"])  # the seeder added the shipped catalog
+    assert _diff(engine, ServiceBase.metadata, service_migrate.VERSION_TABLE) == []
+    assert _diff(engine, SpectraBase.metadata, spectra_migrate.VERSION_TABLE) == []
+
+
+def test_a_new_database_has_both_chains_at_their_heads_with_the_same_tables(tmp_path):
+    old = _old_database(tmp_path)
+    service_migrate.open_engine(f"sqlite:///{old}")
+    new = tmp_path / "new.db"
+    engine = service_migrate.open_engine(f"sqlite:///{new}")
+    assert spectra_migrate.current_heads(engine) == ("0002",)
+    assert spectra_migrate.current_heads(engine, service_migrate.VERSION_TABLE) == ("service_0001",)
+    schema = "select type, name, sql from sqlite_master where name not like 'sqlite_%' order by type, name"
+    assert _rows(new, schema) == _rows(old, schema)
+    service_migrate.upgrade(engine)  # at the head: nothing to do, and no error
+    assert spectra_migrate.current_heads(engine, service_migrate.VERSION_TABLE) == ("service_0001",)
+
+
+def test_neither_chain_proposes_dropping_the_other_ones_tables(tmp_path):
+    engine = service_migrate.open_engine(f"sqlite:///{tmp_path / 'both.db'}")
+    assert _diff(engine, SpectraBase.metadata, spectra_migrate.VERSION_TABLE) == []
+    assert _diff(engine, ServiceBase.metadata, service_migrate.VERSION_TABLE) == []
+    # the filter is what keeps them apart: unfiltered, the spectra chain would drop the jobs tables
+    dropped = {d[1].name for d in _diff(engine, SpectraBase.metadata, spectra_migrate.VERSION_TABLE, filtered=False)
+               if d[0] == "remove_table"}
+    assert {"jobs", "job_results", service_migrate.VERSION_TABLE} <= dropped
+
+
+def test_the_spectra_database_alone_has_no_jobs_tables_until_the_service_opens_it(tmp_path):
+    path = tmp_path / "spectra.db"
+    engine = get_engine(f"sqlite:///{path}")
+    names = {r[0] for r in _rows(path, "select name from sqlite_master where type = 'table'")}
+    assert "records" in names and "jobs" not in names and service_migrate.VERSION_TABLE not in names
+    service_migrate.upgrade(engine)
+    names = {r[0] for r in _rows(path, "select name from sqlite_master where type = 'table'")}
+    assert {"jobs", "job_results", service_migrate.VERSION_TABLE} <= names
+
+
+def test_jobs_tables_of_a_newer_fluorosim_are_refused_untouched(tmp_path):
+    path = tmp_path / "newer.db"
+    service_migrate.open_engine(f"sqlite:///{path}")
+    con = sqlite3.connect(path)
+    con.execute(f"update {service_migrate.VERSION_TABLE} set version_num = 'service_9999'")
+    con.commit()
+    con.close()
+    with pytest.raises(spectra_migrate.DatabaseTooNew, match="the service's jobs tables .* service_9999"):
+        service_migrate.upgrade(get_engine(f"sqlite:///{path}"))
+    assert _rows(path, f"select version_num from {service_migrate.VERSION_TABLE}") == [("service_9999",)]
