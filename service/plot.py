@@ -25,6 +25,7 @@ def result_csv(result_json: str) -> bytes:
 def result_png(job_id: str, result_json: str) -> bytes:
     """A PNG of a simulation result: per detector, the detected spectrum with its standard error band and the
     fluorescence part; the provenance in the title."""
+    # start-up laziness: matplotlib loads when the first plot is asked for, not with the service
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

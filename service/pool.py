@@ -16,6 +16,7 @@ What the supervisor does, about every 0.2 s:
 from __future__ import annotations
 
 import asyncio
+import gc
 import logging
 import multiprocessing as mp
 import os
@@ -201,6 +202,4 @@ class WorkerPool:
         # reports them as leaked)
         self.ready_queue = self.wake = None
         self.procs.clear()
-        import gc
-
         gc.collect()
