@@ -3,7 +3,7 @@
 What runs jobs is tested in test_service_jobs.py (a real worker process) and test_service_restart.py (a real
 uvicorn process killed mid-job). References: the expected records and spectra are read from the spectra database
 through :class:`spectra_db.SpectraRepository` (the CLI's source), the expected import messages are those
-``fluorosim dyes import`` prints (tests/test_dyes_cli.py), and the limits are those of the test settings.
+``fluorosim dyes import`` prints (tests/spectra_db/test_dyes_cli.py), and the limits are those of the test settings.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from service.app import create_app
 from spectra_db import SpectraRepository
 from spectra_db.engine import get_engine
 
-DATA = Path(__file__).parent.parent / "spectra_db" / "data"
+DATA = Path(__file__).parents[2] / "spectra_db" / "data"
 EX = (DATA / "fluorescein_0.1M_NaOH_pubspectra_excitation.csv").read_text()
 EM = (DATA / "fluorescein_0.1M_NaOH_pubspectra_emission.csv").read_text()
 
@@ -210,7 +210,7 @@ def test_import_a_dye_then_refuse_the_id_unless_a_new_version(client):
     assert client.post("/simulations", json=sc).status_code == 202
 
 
-@pytest.mark.parametrize(("content", "expected"), [  # the cases and messages of tests/test_dyes_cli.py
+@pytest.mark.parametrize(("content", "expected"), [  # the cases and messages of tests/spectra_db/test_dyes_cli.py
     ("wavelength_nm,value\n400,1\n401,nan\n", "row 3: 'nan' is not a finite number"),
     ("wavelength_nm,value\n400,1\n399,2\n", "strictly increase"),
     ("wavelength_nm,value\n400,1\n401,-2\n", "negative"),

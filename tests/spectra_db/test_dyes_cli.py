@@ -8,7 +8,7 @@ from typer.testing import CliRunner
 
 from simulator.cli import app
 
-DATA = Path(__file__).parent.parent / "spectra_db" / "data"
+DATA = Path(__file__).parents[2] / "spectra_db" / "data"
 LIST_KEYS = {"id", "name", "kind", "extinction_peak_per_M_per_cm", "extinction_peak_nm", "quantum_yield",
              "excitation_max_nm", "emission_max_nm", "license"}
 

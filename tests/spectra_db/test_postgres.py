@@ -4,25 +4,16 @@ Nothing in ``spectra_db`` outside ``engine.py`` may depend on the dialect: migra
 stored values (bit-identical to SQLite), imports, versions, rollback of a failed write, queries by kind, and a
 simulation of a scene that names its dye and solvent by id must all behave the same on PostgreSQL.
 
-The server is a throw-away cluster (``initdb`` on a temporary directory, ``pg_ctl start`` listening on a unix
-socket only). The PostgreSQL 15 binaries are part of the machine image and of CI's, so a server that cannot be
-started FAILS the tests (with the captured output); it is never skipped. initdb refuses to run as root, so as root
-the server runs as the system user ``postgres`` (``runuser -u postgres --``).
+The server is a throw-away cluster started by ``tests/pg_support.py`` (``initdb`` on a temporary directory,
+``pg_ctl start`` listening on a unix socket only). The PostgreSQL 15 binaries are part of the machine image and of
+CI's, so a server that cannot be started FAILS the tests (with the captured output); it is never skipped.
 """
 
 from __future__ import annotations
 
-import contextlib
-import os
-import pwd
-import shutil
-import socket
-import subprocess
-import tempfile
-from pathlib import Path
-
 import numpy as np
 import pytest
+from pg_support import pg_url  # noqa: F401  (the server fixture)
 from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
@@ -33,106 +24,9 @@ from spectra_db.models import Meta, Record, Spectrum
 from spectra_db.schemas import RecordCreate, SpectrumCreate
 from spectra_db.seed import load_catalog
 
-PG_BIN_DIRS = ("/usr/local/bin", *sorted(str(p) for p in Path("/usr/lib/postgresql").glob("*/bin")))
-STEP_TIMEOUT_S = 45  # each subprocess; initdb + start together stay well under a minute
-SERVER_USER = "postgres"
-DB_USER = "fluorosim"
-
-
-# ---------------------------------------------------------------------------------------------- the server
-def _pg_binary(name: str) -> str:
-    for folder in PG_BIN_DIRS:
-        path = Path(folder) / name
-        if path.is_file() and os.access(path, os.X_OK):
-            return str(path)
-    found = shutil.which(name)
-    if found:
-        return found
-    pytest.fail(f"PostgreSQL binary '{name}' not found in {', '.join(PG_BIN_DIRS)} or on PATH; the PostgreSQL 15 "
-                "server binaries are part of this machine image and of CI's", pytrace=False)
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _as_server_user(argv: list[str]) -> list[str]:
-    return ["runuser", "-u", SERVER_USER, "--", *argv] if os.geteuid() == 0 else argv
-
-
-def _run(argv: list[str], cwd: Path, what: str, log: Path | None = None) -> subprocess.CompletedProcess:
-    """Run a server command, bounded; a failure fails the test with everything it printed."""
-    cmd = _as_server_user(argv)
-    try:
-        proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=STEP_TIMEOUT_S,
-                              stdin=subprocess.DEVNULL)
-    except subprocess.TimeoutExpired as exc:
-        pytest.fail(f"{what} timed out after {STEP_TIMEOUT_S} s: {cmd}\nstdout:\n{exc.stdout}\nstderr:\n{exc.stderr}"
-                    f"{_log_text(log)}", pytrace=False)
-    except OSError as exc:
-        pytest.fail(f"{what} could not be run: {cmd}: {exc}", pytrace=False)
-    if proc.returncode != 0:
-        pytest.fail(f"{what} failed (exit {proc.returncode}): {cmd}\nstdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
-                    f"{_log_text(log)}", pytrace=False)
-    return proc
-
-
-def _log_text(log: Path | None) -> str:
-    if log is None or not log.exists():
-        return ""
-    with contextlib.suppress(OSError):
-        return f"\nserver log ({log}):\n{log.read_text(errors='replace')[-8000:]}"
-    return ""
-
 
 @pytest.fixture(scope="module")
-def pg_url():
-    """URL of a fresh PostgreSQL 15 cluster's ``postgres`` database, on a unix socket; stopped and removed after."""
-    initdb, pg_ctl = _pg_binary("initdb"), _pg_binary("pg_ctl")
-    as_root = os.geteuid() == 0
-    if as_root:
-        try:
-            account = pwd.getpwnam(SERVER_USER)
-        except KeyError:
-            pytest.fail(f"running as root, but there is no system user '{SERVER_USER}' to run PostgreSQL as",
-                        pytrace=False)
-        if shutil.which("runuser") is None:
-            pytest.fail("running as root, but 'runuser' is not available to run PostgreSQL as "
-                        f"'{SERVER_USER}'", pytrace=False)
-    # /tmp explicitly as root: $TMPDIR may be a folder the server user cannot enter
-    base = Path(tempfile.mkdtemp(prefix="fluorosim-pg-", dir="/tmp" if as_root else None))
-    sock = Path(tempfile.mkdtemp(prefix="pgsock-", dir="/tmp"))  # short: unix socket paths are limited to ~107 bytes
-    data, log = base / "data", base / "server.log"
-    started = False
-    try:
-        os.chmod(base, 0o700)
-        os.chmod(sock, 0o777)
-        if as_root:
-            os.chown(base, account.pw_uid, account.pw_gid)
-        port = _free_port()
-        _run([initdb, "-D", str(data), "-A", "trust", "-U", DB_USER, "--no-sync", "-E", "UTF8", "--locale=C"],
-             base, "initdb")
-        options = f"-k {sock} -p {port} -c listen_addresses='' -c fsync=off"
-        started = True  # from here on, always try to stop it
-        _run([pg_ctl, "-D", str(data), "-l", str(log), "-o", options, "-w", "-t", str(STEP_TIMEOUT_S - 10), "start"],
-             base, "pg_ctl start", log)
-        yield f"postgresql+psycopg://{DB_USER}@/postgres?host={sock}&port={port}"
-    finally:
-        engine_mod.dispose_all()  # close pooled connections before the server goes away
-        try:
-            if started:
-                with contextlib.suppress(subprocess.TimeoutExpired, OSError):
-                    subprocess.run(_as_server_user([pg_ctl, "-D", str(data), "-m", "immediate", "-w", "stop"]),
-                                   cwd=base, capture_output=True, timeout=STEP_TIMEOUT_S, stdin=subprocess.DEVNULL)
-        finally:
-            shutil.rmtree(base, ignore_errors=True)
-            shutil.rmtree(sock, ignore_errors=True)
-
-
-@pytest.fixture(scope="module")
-def pg_repo(pg_url):
+def pg_repo(pg_url):  # noqa: F811  (the fixture)
     """The repository on PostgreSQL, migrated and seeded by ``get_engine(url)``."""
     return SpectraRepository(get_engine(pg_url))
 
@@ -161,7 +55,7 @@ def _small_record(record_id: str, name: str = "PG test dye", qy: float = 0.5) ->
     w = [400.0, 450.0, 500.0, 550.0]
     return RecordCreate(
         id=record_id, name=name, kind="dye", quantum_yield=qy, extinction_peak_per_M_per_cm=5.0e4,
-        extinction_peak_nm=450.0, origin="tests/test_postgres.py", license="CC0-1.0",
+        extinction_peak_nm=450.0, origin="tests/spectra_db/test_postgres.py", license="CC0-1.0",
         spectra=[
             SpectrumCreate(role="excitation", units="relative", wavelength_nm=w, values=[0.1, 1.0, 0.3, 0.0]),
             SpectrumCreate(role="emission", units="relative", wavelength_nm=w, values=[0.0, 0.2, 1.0, 0.1 + 1e-17]),
@@ -306,7 +200,7 @@ def _simulate_with(url: str, monkeypatch):
         engine_mod.dispose_all()
 
 
-def test_scene_by_id_bit_identical_to_sqlite(pg_url, pg_repo, tmp_path, monkeypatch):
+def test_scene_by_id_bit_identical_to_sqlite(pg_url, pg_repo, tmp_path, monkeypatch):  # noqa: F811
     on_pg = _simulate_with(pg_url, monkeypatch)
     on_lite = _simulate_with(f"sqlite:///{tmp_path}/scene.db", monkeypatch)
     assert [(r["id"], r["role"], r["variant"]) for r in on_pg.provenance.records] == [

@@ -1,10 +1,10 @@
-"""The jobs tables (the service's Alembic chain, ``service/migrations``) and the job store on a real PostgreSQL server (the throw-away server of
-test_postgres.py): the same state machine as on SQLite."""
+"""The jobs tables (the service's Alembic chain, ``service/migrations``) and the job store on a real PostgreSQL
+server (the throw-away server of ``tests/pg_support.py``): the same state machine as on SQLite."""
 
 from __future__ import annotations
 
+from pg_support import pg_url  # noqa: F401  (the server fixture)
 from service_support import exercise_store
-from test_postgres import pg_url  # noqa: F401  (the server fixture)
 
 from service.migrate import ADOPTED, VERSION_TABLE, open_engine, upgrade
 from service.store import JobStore
