@@ -23,7 +23,7 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from pydantic import ValidationError
@@ -278,15 +278,15 @@ def run_calibration(spec: dict, data_csv: str, progress: Callable[[str, int, int
 
 
 # ---------------------------------------------------------------------------------------------- the worker's side
-class Progress:
+class Progress(Protocol):
     """What a running job reports to: ``progress(fraction, stage)`` after every batch (it may raise to stop the
-    job), and ``cancelled()``."""
+    job), and ``cancelled()`` (:class:`service.worker.Reporter`)."""
 
-    def __call__(self, fraction: float, stage: str | None = None) -> None:  # pragma: no cover - interface
-        raise NotImplementedError
+    def __call__(self, fraction: float, stage: str | None = None) -> None:
+        """Report ``fraction`` done (of ``stage``); raises to stop the job."""
 
-    def cancelled(self) -> bool:  # pragma: no cover - interface
-        raise NotImplementedError
+    def cancelled(self) -> bool:
+        """Whether the job was asked to cancel."""
 
 
 def execute(kind: str, request: str, progress: Progress, *, threads: int | None = None, runner=None) -> str:

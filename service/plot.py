@@ -17,7 +17,7 @@ def result_csv(result_json: str) -> bytes:
     for name, d in r["detectors"].items():
         label = '"' + name.replace('"', '""') + '"' if any(c in name for c in ',"\n') else name
         for row in zip(d["wavelength_nm"], d["photons_per_nm"], d["photons_per_nm_stderr"],
-                       d["fluorescence_photons_per_nm"], d["fluorescence_photons_per_nm_stderr"]):
+                       d["fluorescence_photons_per_nm"], d["fluorescence_photons_per_nm_stderr"], strict=True):
             lines.append(label + "," + ",".join("" if v is None else repr(v) for v in row))
     return ("\n".join(lines) + "\n").encode()
 
@@ -35,7 +35,7 @@ def result_png(job_id: str, result_json: str) -> bytes:
     fig = Figure(figsize=(8, 2.6 * len(shown) + 0.8), dpi=100)
     FigureCanvasAgg(fig)
     axes = fig.subplots(len(shown), 1, squeeze=False)[:, 0]
-    for ax, (name, d) in zip(axes, shown):
+    for ax, (name, d) in zip(axes, shown, strict=True):
         if d is None:
             ax.text(0.5, 0.5, "the scene has no detector", ha="center", va="center", transform=ax.transAxes)
             ax.set_axis_off()
@@ -48,8 +48,8 @@ def result_png(job_id: str, result_json: str) -> bytes:
             ax.errorbar(w, y, yerr=se, fmt="o", label="detected")
         else:
             ax.plot(w, y, lw=1.2, label="detected")
-            ax.fill_between(w, [a - b for a, b in zip(y, se)], [a + b for a, b in zip(y, se)], alpha=0.3,
-                            label="± 1 standard error")
+            ax.fill_between(w, [a - b for a, b in zip(y, se, strict=True)],
+                            [a + b for a, b in zip(y, se, strict=True)], alpha=0.3, label="± 1 standard error")
             ax.plot(w, f, "--", lw=1.0, label="fluorescence")
         positive = [v for v in y if v > 0]
         if positive and max(positive) > 50 * max(max(f), min(positive)):

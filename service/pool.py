@@ -24,6 +24,9 @@ import queue
 import signal
 import socket
 from datetime import timedelta
+from multiprocessing.queues import Queue
+from multiprocessing.synchronize import Event
+from typing import Any
 
 from .models import utcnow
 from .settings import Settings
@@ -40,8 +43,8 @@ class WorkerPool:
         self.settings = settings
         self.store = store
         self.ctx = mp.get_context("spawn")
-        self.wake = self.ctx.Event()
-        self.ready_queue = self.ctx.Queue()
+        self.wake: Event | None = self.ctx.Event()
+        self.ready_queue: Queue[Any] | None = self.ctx.Queue()
         self.procs: dict[int, mp.process.BaseProcess] = {}
         self.warm: dict[int, float] = {}
         self.problems: dict[int, str] = {}
@@ -139,12 +142,12 @@ class WorkerPool:
         grace = self.settings.cancel_grace_s
         overdue = await asyncio.to_thread(self.store.cancel_overdue, utcnow() - timedelta(seconds=grace))
         for job_id, worker in overdue:
-            i = self._index_of(worker)
-            if i is not None:
+            index = self._index_of(worker)
+            if index is not None:
                 log.warning("job %s did not stop within %.0f s of its cancellation; killing worker %d", job_id,
-                            grace, i)
-                await self._replace(i, "cancelled", f"cancelled on request (the worker did not stop within {grace:g} s"
-                                    " and was replaced)", kill=True)
+                            grace, index)
+                await self._replace(index, "cancelled", "cancelled on request (the worker did not stop within "
+                                    f"{grace:g} s and was replaced)", kill=True)
         limit = self.settings.max_job_seconds + grace
         for i in list(self.procs):
             name = self.name(i)
@@ -172,7 +175,7 @@ class WorkerPool:
         self._stopping = True
         names = {i: self.name(i) for i in self.procs}
         for p in self.procs.values():
-            if p.is_alive():
+            if p.is_alive() and p.pid is not None:
                 try:
                     os.kill(p.pid, signal.SIGTERM)
                 except OSError:

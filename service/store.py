@@ -8,11 +8,13 @@ cancellation or a killed worker can never be overwritten by a late write.
 
 from __future__ import annotations
 
+import builtins
 import uuid
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
+from typing import Any, cast, overload
 
-from sqlalchemy import Engine, delete, func, select, update
+from sqlalchemy import ColumnElement, CursorResult, Engine, Executable, delete, func, select, update
 from sqlalchemy.orm import Session
 
 from .models import FINISHED, Job, JobResult, utcnow
@@ -26,10 +28,19 @@ class JobStateError(Exception):
     """The job is not in a state that allows the request (e.g. its result while it runs)."""
 
 
+@overload
+def _utc(t: datetime) -> datetime: ...
+@overload
+def _utc(t: None) -> None: ...
 def _utc(t: datetime | None) -> datetime | None:
     if t is None:
         return None
-    return t.replace(tzinfo=timezone.utc) if t.tzinfo is None else t.astimezone(timezone.utc)
+    return t.replace(tzinfo=UTC) if t.tzinfo is None else t.astimezone(UTC)
+
+
+def _cursor(session: Session, statement: Executable) -> CursorResult[Any]:
+    """Execute an UPDATE (its result has a row count: a ``CursorResult``)."""
+    return cast("CursorResult[Any]", session.execute(statement))
 
 
 @dataclass
@@ -123,9 +134,9 @@ class JobStore:
             return req
 
     def list(self, *, status: list[str] | None = None, kind: str | None = None, limit: int = 20,
-             offset: int = 0) -> tuple[list[JobRow], int]:
+             offset: int = 0) -> tuple[builtins.list[JobRow], int]:
         """A page of jobs, newest first, and the number of jobs matching the filters."""
-        conds = []
+        conds: builtins.list[ColumnElement[bool]] = []
         if status:
             conds.append(Job.status.in_(status))
         if kind:
@@ -195,12 +206,14 @@ class JobStore:
         for job_id in candidates:
             now = utcnow()
             with Session(self.engine) as s, s.begin():
-                res = s.execute(update(Job).where(Job.id == job_id, Job.status == "queued")
-                                .values(status="running", worker=worker, started_at=now, updated_at=now,
-                                        progress=0.0, stage=None, error=None, attempts=Job.attempts + 1))
+                res = _cursor(s, update(Job).where(Job.id == job_id, Job.status == "queued")
+                                  .values(status="running", worker=worker, started_at=now, updated_at=now,
+                                          progress=0.0, stage=None, error=None, attempts=Job.attempts + 1))
                 if res.rowcount != 1:
                     continue  # another worker took it, or it was cancelled meanwhile
                 job = s.get(Job, job_id)
+                if job is None:  # cannot happen: this transaction has just updated the row
+                    continue
                 return Claimed(id=job.id, kind=job.kind, request=job.request, attempts=job.attempts)
         return None
 
@@ -209,8 +222,8 @@ class JobStore:
         running on ``worker`` (cancelled while queued, taken back after a restart): the worker should drop it."""
         now = utcnow()
         with Session(self.engine) as s, s.begin():
-            res = s.execute(update(Job).where(Job.id == job_id, Job.worker == worker, Job.status == "running")
-                            .values(progress=min(max(float(progress), 0.0), 1.0), stage=stage, updated_at=now))
+            res = _cursor(s, update(Job).where(Job.id == job_id, Job.worker == worker, Job.status == "running")
+                              .values(progress=min(max(float(progress), 0.0), 1.0), stage=stage, updated_at=now))
             if res.rowcount != 1:
                 return None
             return bool(s.scalar(select(Job.cancel_requested).where(Job.id == job_id)))
@@ -224,8 +237,8 @@ class JobStore:
         if status == "succeeded":
             values["progress"] = 1.0
         with Session(self.engine) as s, s.begin():
-            res = s.execute(update(Job).where(Job.id == job_id, Job.worker == worker, Job.status == "running")
-                            .values(**values))
+            res = _cursor(s, update(Job).where(Job.id == job_id, Job.worker == worker, Job.status == "running")
+                              .values(**values))
             if res.rowcount != 1:
                 return False
             if result is not None:
@@ -234,7 +247,7 @@ class JobStore:
             return True
 
     # ------------------------------------------------------------------ supervision and restarts
-    def running_on(self, worker: str) -> list[JobRow]:
+    def running_on(self, worker: str) -> builtins.list[JobRow]:
         """Jobs running on ``worker``."""
         with Session(self.engine) as s:
             return [JobRow.of(j) for j in s.scalars(select(Job).where(Job.worker == worker,
@@ -250,7 +263,7 @@ class JobStore:
                              updated_at=now)
             else:
                 q = q.values(status=status, finished_at=now, updated_at=now, error=error)
-            return s.execute(q).rowcount
+            return _cursor(s, q).rowcount
 
     def recover(self, max_attempts: int) -> dict[str, int]:
         """After a start: jobs left ``running`` by a previous process (killed, or its machine lost power).
@@ -262,20 +275,20 @@ class JobStore:
         now = utcnow()
         with Session(self.engine) as s, s.begin():
             base = update(Job).where(Job.status == "running")
-            cancelled = s.execute(base.where(Job.cancel_requested.is_(True))
-                                  .values(status="cancelled", finished_at=now, updated_at=now,
-                                          error="cancelled (the service stopped while the job was stopping)")
-                                  ).rowcount
-            failed = s.execute(base.where(Job.attempts >= max_attempts)
-                               .values(status="failed", finished_at=now, updated_at=now,
-                                       error=f"interrupted by a stop of the service on each of its {max_attempts} "
-                                             "attempts; not re-queued again (limit FLUOROSIM_MAX_ATTEMPTS)")
-                               ).rowcount
-            requeued = s.execute(base.values(status="queued", worker=None, started_at=None, progress=0.0,
-                                             stage=None, updated_at=now)).rowcount
+            cancelled = _cursor(s, base.where(Job.cancel_requested.is_(True))
+                                    .values(status="cancelled", finished_at=now, updated_at=now,
+                                            error="cancelled (the service stopped while the job was stopping)")
+                                    ).rowcount
+            failed = _cursor(s, base.where(Job.attempts >= max_attempts)
+                                 .values(status="failed", finished_at=now, updated_at=now,
+                                         error=f"interrupted by a stop of the service on each of its {max_attempts} "
+                                               "attempts; not re-queued again (limit FLUOROSIM_MAX_ATTEMPTS)")
+                                 ).rowcount
+            requeued = _cursor(s, base.values(status="queued", worker=None, started_at=None, progress=0.0,
+                                               stage=None, updated_at=now)).rowcount
         return {"requeued": requeued, "failed": failed, "cancelled": cancelled}
 
-    def cancel_overdue(self, older_than: datetime) -> list[tuple[str, str]]:
+    def cancel_overdue(self, older_than: datetime) -> builtins.list[tuple[str, str | None]]:
         """Running jobs asked to cancel before ``older_than`` that have not stopped: ``(job id, worker)``."""
         with Session(self.engine) as s:
             rows = s.execute(select(Job.id, Job.worker).where(Job.status == "running", Job.cancel_requested.is_(True),

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -26,7 +26,7 @@ if not out.is_terminal:  # piped or captured: do not squeeze tables into 80 colu
     out = Console(width=200)
 
 
-class ExcitationKind(str, Enum):
+class ExcitationKind(StrEnum):
     """How the excitation file's values are to be read."""
 
     molar_extinction = "molar_extinction"

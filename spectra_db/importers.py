@@ -79,7 +79,8 @@ def _check(path: str, w: list[float], v: list[float], rows: list[int], clip_nega
     if neg and not clip_negative:
         i = neg[0]
         raise SpectrumFileError(f"{path}: row {rows[i]}: value {v[i]:g} is negative ({len(neg)} negative values); "
-                                "values must be >= 0 (--clip-negative, or clip_negative=True, sets them to 0 if they are noise)")
+                                "values must be >= 0 (--clip-negative, or clip_negative=True, sets them to 0 if they "
+                                "are noise)")
     for i in neg:
         v[i] = 0.0
     if not any(x > 0 for x in v):
@@ -186,9 +187,10 @@ def read_json(path: str | Path, *, clip_negative: bool = False) -> ParsedSpectru
     else:
         raise SpectrumFileError(f"{path}: needs 'wavelength_nm' and 'values' (or FPbase's 'data')")
     w, v, rows = [], [], []
-    for i, (a, b) in enumerate(zip(wl, vals)):
+    for i, (a, b) in enumerate(zip(wl, vals, strict=True)):
         where = f"{path}: point {i + 1}"
-        if isinstance(a, bool) or isinstance(b, bool) or not isinstance(a, (int, float)) or not isinstance(b, (int, float)):
+        if (isinstance(a, bool) or isinstance(b, bool) or not isinstance(a, (int, float))
+                or not isinstance(b, (int, float))):
             raise SpectrumFileError(f"{where}: not a number")
         w.append(_number(str(a), where))
         v.append(_number(str(b), where))
@@ -214,12 +216,12 @@ def relative_to_extinction(w: list[float], values: list[float], peak_per_M_per_c
     The spectrum is scaled so that its value at ``peak_nm`` (linear interpolation) equals ``peak_per_M_per_cm``;
     without ``peak_nm``, so that its maximum does.
     """
-    w = np.asarray(w, dtype=float)
+    wl = np.asarray(w, dtype=float)
     v = np.asarray(values, dtype=float)
-    ref = float(np.interp(peak_nm, w, v, left=0.0, right=0.0)) if peak_nm is not None else float(v.max())
+    ref = float(np.interp(peak_nm, wl, v, left=0.0, right=0.0)) if peak_nm is not None else float(v.max())
     if not ref > 0:
         where = f"at the stated extinction peak {peak_nm:g} nm" if peak_nm is not None else "everywhere"
-        raise SpectraError(f"the excitation spectrum is 0 {where} (measured {w[0]:g}-{w[-1]:g} nm); it cannot be "
+        raise SpectraError(f"the excitation spectrum is 0 {where} (measured {wl[0]:g}-{wl[-1]:g} nm); it cannot be "
                            "scaled to the peak extinction")
     return v * (peak_per_M_per_cm / ref)
 

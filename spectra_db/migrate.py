@@ -8,11 +8,11 @@ only its own tables (:func:`own_tables`).
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 
 from alembic import command
 from alembic.config import Config
+from alembic.runtime.environment import IncludeNameFn, NameFilterParentNames, NameFilterType
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
 from sqlalchemy import Engine, MetaData
@@ -37,10 +37,10 @@ def alembic_config(engine: Engine, location: Path = MIGRATIONS) -> Config:
     return cfg
 
 
-def own_tables(metadata: MetaData) -> Callable[[str | None, str, dict], bool]:
+def own_tables(metadata: MetaData) -> IncludeNameFn:
     """An Alembic ``include_name`` hook: autogenerate compares only the tables of ``metadata`` (those of another
     chain in the same database, and its version table, are neither dropped nor altered)."""
-    def include_name(name: str | None, type_: str, _parents: dict) -> bool:
+    def include_name(name: str | None, type_: NameFilterType, _parents: NameFilterParentNames) -> bool:
         return type_ != "table" or name in metadata.tables
 
     return include_name

@@ -6,7 +6,7 @@ refused unless a new version is asked for; old versions are never changed.
 
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 from sqlalchemy import Engine, func, select
 from sqlalchemy.orm import Session, selectinload
@@ -41,7 +41,7 @@ def missing_for_simulation(rec: Record) -> list[str]:
 
 def _utc(t: datetime) -> datetime:
     """Timestamps are stored in UTC; SQLite returns them without a zone, PostgreSQL with one."""
-    return t.replace(tzinfo=timezone.utc) if t.tzinfo is None else t.astimezone(timezone.utc)
+    return t.replace(tzinfo=UTC) if t.tzinfo is None else t.astimezone(UTC)
 
 
 def _info(s: Spectrum) -> dict:
@@ -120,6 +120,7 @@ class SpectraRepository:
             if not of_role:
                 have = sorted({s.role for s in rec.spectra})
                 raise SpectrumNotFound(f"'{record_id}' has no {role} spectrum; it has: {', '.join(have) or 'none'}")
+            chosen: Spectrum | None
             if variant is None:
                 chosen = next(s for s in of_role if s.is_default)
             else:

@@ -44,7 +44,8 @@ class SpectrumCreate(BaseModel):
         bad = np.flatnonzero(np.diff(a) <= 0)
         if bad.size:
             i = int(bad[0])
-            raise ValueError(f"wavelengths must be strictly increasing (row {i + 2}: {a[i + 1]:g} nm after {a[i]:g} nm)")
+            raise ValueError(f"wavelengths must be strictly increasing (row {i + 2}: {a[i + 1]:g} nm after "
+                             f"{a[i]:g} nm)")
         lo, hi = SHIPPED_RANGE_NM if (info.context or {}).get("shipped") else IMPORT_RANGE_NM
         if a[0] < lo or a[-1] > hi:
             raise ValueError(f"wavelengths must lie within {lo:g}-{hi:g} nm (got {a[0]:g}-{a[-1]:g} nm)")

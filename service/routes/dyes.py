@@ -15,7 +15,7 @@ import math
 import tempfile
 import time
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal, get_args
 
 import numpy as np
 from fastapi import APIRouter, Header, Query, Response
@@ -32,13 +32,14 @@ from ..state import ServiceState
 
 router = APIRouter(tags=["dyes"])
 
-ERRORS = {404: {"model": ErrorPublic, "description": "Unknown id, version, role or variant."},
+ERRORS: dict[int | str, dict[str, Any]] = {
+          404: {"model": ErrorPublic, "description": "Unknown id, version, role or variant."},
           422: {"model": ErrorPublic, "description": "Invalid query: the field and the limit."},
           503: {"model": ErrorPublic, "description": "Starting: the database is not migrated yet (`Retry-After`)."}}
 
 Kind = Literal["protein", "dye", "solvent", "material"]
 Role = Literal["excitation", "emission", "two_photon_excitation", "absorption", "refractive_index", "extinction_index"]
-assert set(KINDS) == set(Kind.__args__) and set(ROLES) == set(Role.__args__)
+assert set(KINDS) == set(get_args(Kind)) and set(ROLES) == set(get_args(Role))
 Nm = Annotated[float, Query(ge=100.0, le=100_000.0)]
 
 
@@ -101,8 +102,8 @@ def _grid(start: float | None, stop: float | None, step: float | None, limit: in
     given = {"start_nm": start, "stop_nm": stop, "step_nm": step}
     if all(v is None for v in given.values()):
         return None
-    missing = [k for k, v in given.items() if v is None]
-    if missing:
+    if start is None or stop is None or step is None:
+        missing = [k for k, v in given.items() if v is None]
         items = [{"field": k, "message": "required when resampling (give start_nm, stop_nm and step_nm together)"}
                  for k in missing]
         raise InputError(summary(items, "query"), items)
@@ -143,7 +144,8 @@ def _csv(spectra: list[SpectrumPublic]) -> bytes:
     lines = ["role,variant,units,wavelength_nm,value"]
     for s in spectra:
         units = s.units if "," not in s.units else f'"{s.units}"'
-        lines.extend(f"{s.role},{s.variant},{units},{w!r},{v!r}" for w, v in zip(s.wavelength_nm, s.values))
+        lines.extend(f"{s.role},{s.variant},{units},{w!r},{v!r}" for w, v in
+                     zip(s.wavelength_nm, s.values, strict=True))
     return ("\n".join(lines) + "\n").encode()
 
 

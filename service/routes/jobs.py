@@ -14,7 +14,7 @@ import functools
 import json
 import time
 from collections.abc import AsyncIterator
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 from urllib.parse import urlencode
 
 from fastapi import APIRouter, Query, Request, Response
@@ -32,11 +32,14 @@ from ..store import JobNotFound, JobRow, JobStateError, JobStore
 
 router = APIRouter(tags=["jobs"])
 
-E404 = {404: {"model": ErrorPublic, "description": "No job with that id."}}
-E422 = {422: {"model": ErrorPublic, "description": "Invalid input: one item per problem, naming the field and the "
-                                                   "limit."}}
-E503 = {503: {"model": ErrorPublic, "description": "Starting: the database is not migrated yet (`Retry-After`)."}}
-SUBMIT = {**E422, **E503,
+Responses = dict[int | str, dict[str, Any]]
+
+E404: Responses = {404: {"model": ErrorPublic, "description": "No job with that id."}}
+E422: Responses = {422: {"model": ErrorPublic, "description": "Invalid input: one item per problem, naming the field "
+                                                            "and the limit."}}
+E503: Responses = {503: {"model": ErrorPublic, "description": "Starting: the database is not migrated yet "
+                                                            "(`Retry-After`)."}}
+SUBMIT: Responses = {**E422, **E503,
           200: {"model": JobPublic, "description": "An identical input already succeeded: that job "
                                                    "(`\"cached\": true`)."},
           413: {"model": ErrorPublic, "description": "The body is over the size limit."},

@@ -99,8 +99,8 @@ TRANSFORMATION = {
 
 # Record-level text (references and caveats) taken from SOURCES.md; caveats marked "observed" were checked in the
 # files themselves.
-FPBASE_DELETED = ("The FPbase fixture (backend/tests_e2e/fixtures/test_data.json) was deleted from tlambert03/FPbase in "
-                  "the commit after 66448930138ad6ee064a5b3bf2cc4a8a1711f0b8, "
+FPBASE_DELETED = ("The FPbase fixture (backend/tests_e2e/fixtures/test_data.json) was deleted from "
+                  "tlambert03/FPbase in the commit after 66448930138ad6ee064a5b3bf2cc4a8a1711f0b8, "
                   "38c34d3001b7eb007a9bca6a06fad786812dad2c.")
 PCAD_REF = ("PhotochemCAD database (Lindsey lab; Du et al. 1998 Photochem. Photobiol. 68:141; Dixon, Taniguchi & "
             "Lindsey 2005 Photochem. Photobiol. 81:212), compound {}; scalars from yaxue1123/photochemcad "
@@ -109,7 +109,7 @@ PUBSPECTRA_NOTE = ("McNamara-Boswell PubSpectra compilation as stored in ISET/is
                    "not recorded in the .mat. Relative spectra only: no source read states a molar extinction or "
                    "quantum yield, so the record cannot be simulated until a user supplies them. License: "
                    "non-commercial/research use (ISET/isetfluorescence README).")
-RECORD_TEXT = {
+RECORD_TEXT: dict[str, dict[str, str | None]] = {
     "egfp": {
         "reference": "Cormack, Valdivia & Falkow 1996, Gene 173:33, doi 10.1016/0378-1119(95)00685-0",
         "notes": (
@@ -117,9 +117,10 @@ RECORD_TEXT = {
             "M^-1 cm^-1, qy 0.60, brightness 33.54, pKa 6.0, lifetime 2.6 ns, twop_ex_max 927 nm, twop_peakGM 39.64. "
             "The emission data itself peaks at 511 nm, not at the 507 nm em_max. Observed: the 1P excitation data "
             "peaks at 489 nm (0.9982 at 488 nm). The FPbase spectrum records' reference and source fields are empty. "
-            "2P spectrum: FPbase (no reference field); the EGFP reference list in the fixture includes Drobizhev et al. "
-            "2011, Nat. Methods 8:393, doi 10.1038/nmeth.1596. The absolute molar extinction spectrum is the relative "
-            "excitation scaled so that its value at extinction_peak_nm equals extinction_peak_per_M_per_cm. "
+            "2P spectrum: FPbase (no reference field); the EGFP reference list in the fixture includes "
+            "Drobizhev et al. 2011, Nat. Methods 8:393, doi 10.1038/nmeth.1596. The absolute molar extinction "
+            "spectrum is the relative excitation scaled so that its value at extinction_peak_nm equals "
+            "extinction_peak_per_M_per_cm. "
             + FPBASE_DELETED),
     },
     "mcherry": {
@@ -275,7 +276,7 @@ def parse_sources_tables(text: str) -> dict[str, dict[str, str]]:
             continue
         if len(cells) != len(header):
             raise ValueError(f"SOURCES.md: row with {len(cells)} cells, header has {len(header)}: {line}")
-        row = dict(zip(header, cells))
+        row = dict(zip(header, cells, strict=True))
         for key, val in row.items():
             if prev is None:
                 continue
@@ -439,7 +440,7 @@ def check(out_dir: Path, source: Path | None = None) -> None:
     _, krows = read_spectrum_csv(out_dir / ETHANOL_K)
     _, arows = read_spectrum_csv(out_dir / ETHANOL_MUA)
     assert [w for w, _ in krows] == [w for w, _ in arows]
-    for (w, k), (_, a) in zip(krows, arows):
+    for (w, k), (_, a) in zip(krows, arows, strict=True):
         expect = 4.0 * math.pi * float(k) / (float(w) * 1e-7)
         assert abs(float(a) - expect) <= 5e-6 * abs(expect), (w, a, expect)
     n_spec = sum(len(r["spectra"]) for r in cat["records"])

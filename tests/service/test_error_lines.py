@@ -9,8 +9,8 @@ import json
 from service_support import SMALL_SCENE, make_settings, scene, started
 from typer.testing import CliRunner
 
-from simulator import scene as scene_module
 from simulator import errors
+from simulator import scene as scene_module
 from simulator.cli import app
 
 BAD = scene(SMALL_SCENE, photons=0, medium={
