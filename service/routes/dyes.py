@@ -1,8 +1,8 @@
 """``/dyes``: records and spectra of the spectra database (:class:`spectra_db.SpectraRepository`).
 
-``POST /dyes`` imports a fluorophore exactly as ``fluorosim dyes import`` does: the files' contents are written to
-a temporary folder under the names given and read by :func:`spectra_db.importers.build_fluorophore`, so the same
-rules (and messages) apply; the record is stored with :meth:`SpectraRepository.add` in one transaction.
+``POST /dyes`` imports a fluorophore exactly as ``fluorosim dyes import`` does (:func:`service.imports.build_record`:
+the files' contents are read by :func:`spectra_db.importers.build_fluorophore`, so the same rules and messages
+apply); the record is stored with :meth:`SpectraRepository.add` in one transaction.
 
 Records are immutable per version, so a spectra response is cached by (id, version, query); only the newest
 version of an id is looked up per request (one indexed query).
@@ -12,22 +12,19 @@ from __future__ import annotations
 
 import asyncio
 import math
-import tempfile
 import time
-from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
 
 import numpy as np
 from fastapi import APIRouter, Header, Query, Response
-from pydantic import ValidationError
 
 from spectra_db import RecordExists, RecordNotFound, SpectraError, SpectraRepository, SpectrumNotFound, resample
-from spectra_db.importers import build_fluorophore
 from spectra_db.schemas import KINDS, ROLES, RecordPublic, SpectrumPublic
 
 from ..deps import RepoDep, SettingsDep, StateDep
-from ..errors import Conflict, InputError, NotFound, summary, validation_items
-from ..schemas import DyeCreate, DyeSpectraPublic, ErrorPublic, Resampling, SpectrumFile
+from ..errors import Conflict, InputError, NotFound, summary
+from ..imports import build_record
+from ..schemas import DyeCreate, DyeSpectraPublic, ErrorPublic, Resampling
 from ..state import ServiceState
 
 router = APIRouter(tags=["dyes"])
@@ -227,15 +224,6 @@ async def get_spectra(
     return Response(body, media_type=media)
 
 
-def _file_name(f: SpectrumFile, role: str) -> str:
-    name = f.filename or f"{role}.{f.format}"
-    if f.format == "json" and not name.lower().endswith(".json"):
-        name += ".json"
-    elif f.format == "csv" and name.lower().endswith(".json"):
-        name += ".csv"
-    return name
-
-
 @router.post("/dyes", status_code=201, response_model=RecordPublic,
              responses={409: {"model": ErrorPublic, "description": "The id exists and `new_version` is false."},
                         413: {"model": ErrorPublic, "description": "The body is over the size limit."},
@@ -245,37 +233,7 @@ def _file_name(f: SpectrumFile, role: str) -> str:
 def import_dye(body: DyeCreate, repo: RepoDep, state: StateDep, response: Response):
     """Import a fluorophore from its excitation and emission spectra, with the validation of
     ``fluorosim dyes import`` (one transaction; an existing id needs ``new_version``; old versions never change)."""
-    with tempfile.TemporaryDirectory(prefix="fluorosim-import-") as tmp:
-        paths = {}
-        for role, f in (("excitation", body.excitation), ("emission", body.emission)):
-            folder = Path(tmp) / role
-            folder.mkdir()
-            paths[role] = folder / _file_name(f, role)
-            paths[role].write_text(f.content, encoding="utf-8")
-
-        def clean(text: str) -> str:
-            for role, p in paths.items():
-                text = text.replace(str(p), f"{role} file {p.name!r}")
-            return text.replace(tmp, "")
-
-        try:
-            create = build_fluorophore(
-                record_id=body.id, name=body.name, kind=body.kind, solvent=body.solvent,
-                excitation=paths["excitation"], excitation_kind=body.excitation_kind, emission=paths["emission"],
-                quantum_yield=body.quantum_yield, extinction_peak=body.extinction_peak,
-                extinction_peak_nm=body.extinction_peak_nm, origin=body.origin, license=body.license,
-                excitation_column=body.excitation_column, emission_column=body.emission_column,
-                clip_negative=body.clip_negative)
-        except ValidationError as exc:
-            items = [{**i, "message": clean(i["message"])} for i in validation_items(exc)]
-            raise InputError(summary(items, "record"), items) from None
-        except RecursionError:
-            raise InputError("invalid record: a spectrum file is nested too deeply to read",
-                             [{"field": "", "message": "a spectrum file is nested too deeply to read"}]) from None
-        except (SpectraError, ValueError) as exc:
-            msg = clean(str(exc))
-            field = next((role for role, p in paths.items() if str(p) in str(exc)), "")
-            raise InputError(f"invalid record: {msg}", [{"field": field, "message": msg}]) from None
+    create = build_record(body)
     try:
         rec = repo.add(create, new_version=body.new_version)
     except RecordExists as exc:
