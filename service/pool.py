@@ -16,6 +16,7 @@ What the supervisor does, about every 0.2 s:
 from __future__ import annotations
 
 import asyncio
+import gc
 import logging
 import multiprocessing as mp
 import os
@@ -23,8 +24,14 @@ import queue
 import signal
 import socket
 from datetime import timedelta
+from multiprocessing.queues import Queue
+from multiprocessing.synchronize import Event
+from typing import Any
 
 from .models import utcnow
+from .settings import Settings
+from .store import JobStore
+from .worker import worker_main
 
 log = logging.getLogger("fluorosim.service")
 
@@ -32,12 +39,12 @@ log = logging.getLogger("fluorosim.service")
 class WorkerPool:
     """``settings.workers`` worker processes (:func:`service.worker.worker_main`) and their supervisor."""
 
-    def __init__(self, settings, store):
+    def __init__(self, settings: Settings, store: JobStore):
         self.settings = settings
         self.store = store
         self.ctx = mp.get_context("spawn")
-        self.wake = self.ctx.Event()
-        self.ready_queue = self.ctx.Queue()
+        self.wake: Event | None = self.ctx.Event()
+        self.ready_queue: Queue[Any] | None = self.ctx.Queue()
         self.procs: dict[int, mp.process.BaseProcess] = {}
         self.warm: dict[int, float] = {}
         self.problems: dict[int, str] = {}
@@ -57,8 +64,6 @@ class WorkerPool:
         return f"{socket.gethostname()[:60]}:{p.pid}:{index}"
 
     def _spawn(self, index: int) -> None:
-        from .worker import worker_main
-
         p = self.ctx.Process(target=worker_main, name=f"fluorosim-worker-{index}", daemon=True,
                              args=(index, self.settings.model_dump_json(), self.ready_queue, self.wake, os.getpid()))
         p.start()
@@ -137,12 +142,12 @@ class WorkerPool:
         grace = self.settings.cancel_grace_s
         overdue = await asyncio.to_thread(self.store.cancel_overdue, utcnow() - timedelta(seconds=grace))
         for job_id, worker in overdue:
-            i = self._index_of(worker)
-            if i is not None:
+            index = self._index_of(worker)
+            if index is not None:
                 log.warning("job %s did not stop within %.0f s of its cancellation; killing worker %d", job_id,
-                            grace, i)
-                await self._replace(i, "cancelled", f"cancelled on request (the worker did not stop within {grace:g} s"
-                                    " and was replaced)", kill=True)
+                            grace, index)
+                await self._replace(index, "cancelled", "cancelled on request (the worker did not stop within "
+                                    f"{grace:g} s and was replaced)", kill=True)
         limit = self.settings.max_job_seconds + grace
         for i in list(self.procs):
             name = self.name(i)
@@ -170,7 +175,7 @@ class WorkerPool:
         self._stopping = True
         names = {i: self.name(i) for i in self.procs}
         for p in self.procs.values():
-            if p.is_alive():
+            if p.is_alive() and p.pid is not None:
                 try:
                     os.kill(p.pid, signal.SIGTERM)
                 except OSError:
@@ -200,6 +205,4 @@ class WorkerPool:
         # reports them as leaked)
         self.ready_queue = self.wake = None
         self.procs.clear()
-        import gc
-
         gc.collect()

@@ -1,8 +1,8 @@
 """``/dyes``: records and spectra of the spectra database (:class:`spectra_db.SpectraRepository`).
 
-``POST /dyes`` imports a fluorophore exactly as ``fluorosim dyes import`` does: the files' contents are written to
-a temporary folder under the names given and read by :func:`spectra_db.importers.build_fluorophore`, so the same
-rules (and messages) apply; the record is stored with :meth:`SpectraRepository.add` in one transaction.
+``POST /dyes`` imports a fluorophore exactly as ``fluorosim dyes import`` does (:func:`service.imports.build_record`:
+the files' contents are read by :func:`spectra_db.importers.build_fluorophore`, so the same rules and messages
+apply); the record is stored with :meth:`SpectraRepository.add` in one transaction.
 
 Records are immutable per version, so a spectra response is cached by (id, version, query); only the newest
 version of an id is looked up per request (one indexed query).
@@ -12,31 +12,31 @@ from __future__ import annotations
 
 import asyncio
 import math
-import tempfile
 import time
-from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal, get_args
 
 import numpy as np
 from fastapi import APIRouter, Header, Query, Response
-from pydantic import ValidationError
 
-from spectra_db.repository import RecordExists, RecordNotFound, SpectraError, SpectrumNotFound
+from spectra_db import RecordExists, RecordNotFound, SpectraError, SpectraRepository, SpectrumNotFound, resample
 from spectra_db.schemas import KINDS, ROLES, RecordPublic, SpectrumPublic
 
 from ..deps import RepoDep, SettingsDep, StateDep
-from ..errors import Conflict, InputError, NotFound, summary, validation_items
-from ..schemas import DyeCreate, DyeSpectraPublic, ErrorPublic, Resampling, SpectrumFile
+from ..errors import Conflict, InputError, NotFound, summary
+from ..imports import build_record
+from ..schemas import DyeCreate, DyeSpectraPublic, ErrorPublic, Resampling
+from ..state import ServiceState
 
 router = APIRouter(tags=["dyes"])
 
-ERRORS = {404: {"model": ErrorPublic, "description": "Unknown id, version, role or variant."},
+ERRORS: dict[int | str, dict[str, Any]] = {
+          404: {"model": ErrorPublic, "description": "Unknown id, version, role or variant."},
           422: {"model": ErrorPublic, "description": "Invalid query: the field and the limit."},
           503: {"model": ErrorPublic, "description": "Starting: the database is not migrated yet (`Retry-After`)."}}
 
 Kind = Literal["protein", "dye", "solvent", "material"]
 Role = Literal["excitation", "emission", "two_photon_excitation", "absorption", "refractive_index", "extinction_index"]
-assert set(KINDS) == set(Kind.__args__) and set(ROLES) == set(Role.__args__)
+assert set(KINDS) == set(get_args(Kind)) and set(ROLES) == set(get_args(Role))
 Nm = Annotated[float, Query(ge=100.0, le=100_000.0)]
 
 
@@ -82,7 +82,7 @@ def list_dyes(
     return out
 
 
-def _get(repo, record_id: str, version: int | None) -> RecordPublic:
+def _get(repo: SpectraRepository, record_id: str, version: int | None) -> RecordPublic:
     try:
         return repo.get(record_id, version)
     except RecordNotFound as exc:
@@ -99,8 +99,8 @@ def _grid(start: float | None, stop: float | None, step: float | None, limit: in
     given = {"start_nm": start, "stop_nm": stop, "step_nm": step}
     if all(v is None for v in given.values()):
         return None
-    missing = [k for k, v in given.items() if v is None]
-    if missing:
+    if start is None or stop is None or step is None:
+        missing = [k for k, v in given.items() if v is None]
         items = [{"field": k, "message": "required when resampling (give start_nm, stop_nm and step_nm together)"}
                  for k in missing]
         raise InputError(summary(items, "query"), items)
@@ -141,7 +141,8 @@ def _csv(spectra: list[SpectrumPublic]) -> bytes:
     lines = ["role,variant,units,wavelength_nm,value"]
     for s in spectra:
         units = s.units if "," not in s.units else f'"{s.units}"'
-        lines.extend(f"{s.role},{s.variant},{units},{w!r},{v!r}" for w, v in zip(s.wavelength_nm, s.values))
+        lines.extend(f"{s.role},{s.variant},{units},{w!r},{v!r}" for w, v in
+                     zip(s.wavelength_nm, s.values, strict=True))
     return ("\n".join(lines) + "\n").encode()
 
 
@@ -150,7 +151,7 @@ LATEST_TTL_S = 1.0
 by another process, e.g. ``fluorosim dyes import``, is seen within this time)."""
 
 
-async def _latest(state, repo, record_id: str) -> int:
+async def _latest(state: ServiceState, repo: SpectraRepository, record_id: str) -> int:
     hit = state.latest_versions.get(record_id)
     now = time.monotonic()
     if hit is not None and now - hit[1] < LATEST_TTL_S:
@@ -162,7 +163,8 @@ async def _latest(state, repo, record_id: str) -> int:
     return versions[-1]
 
 
-def _build_spectra(repo, record_id: str, version: int, role, variant, grid, resampling, csv: bool) -> bytes:
+def _build_spectra(repo: SpectraRepository, record_id: str, version: int, role: str | None, variant: str | None,
+                   grid: np.ndarray | None, resampling: Resampling | None, csv: bool) -> bytes:
     rec = _get(repo, record_id, version)
     chosen = [s for s in rec.spectra if (role is None or s.role == role) and (variant is None or s.variant == variant)]
     if role is not None and not chosen:
@@ -172,8 +174,6 @@ def _build_spectra(repo, record_id: str, version: int, role, variant, grid, resa
             raise NotFound(str(exc)) from None
     spectra = [repo.spectrum(record_id, s.role, s.variant, version) for s in chosen]
     if grid is not None:
-        from spectra_db import resample
-
         g = grid.tolist()
         spectra = [s.model_copy(update={"wavelength_nm": g, "values": resample(s.wavelength_nm, s.values, grid)[0]
                                         .tolist(), "n_points": len(g)}) for s in spectra]
@@ -224,15 +224,6 @@ async def get_spectra(
     return Response(body, media_type=media)
 
 
-def _file_name(f: SpectrumFile, role: str) -> str:
-    name = f.filename or f"{role}.{f.format}"
-    if f.format == "json" and not name.lower().endswith(".json"):
-        name += ".json"
-    elif f.format == "csv" and name.lower().endswith(".json"):
-        name += ".csv"
-    return name
-
-
 @router.post("/dyes", status_code=201, response_model=RecordPublic,
              responses={409: {"model": ErrorPublic, "description": "The id exists and `new_version` is false."},
                         413: {"model": ErrorPublic, "description": "The body is over the size limit."},
@@ -242,39 +233,7 @@ def _file_name(f: SpectrumFile, role: str) -> str:
 def import_dye(body: DyeCreate, repo: RepoDep, state: StateDep, response: Response):
     """Import a fluorophore from its excitation and emission spectra, with the validation of
     ``fluorosim dyes import`` (one transaction; an existing id needs ``new_version``; old versions never change)."""
-    from spectra_db.importers import build_fluorophore
-
-    with tempfile.TemporaryDirectory(prefix="fluorosim-import-") as tmp:
-        paths = {}
-        for role, f in (("excitation", body.excitation), ("emission", body.emission)):
-            folder = Path(tmp) / role
-            folder.mkdir()
-            paths[role] = folder / _file_name(f, role)
-            paths[role].write_text(f.content, encoding="utf-8")
-
-        def clean(text: str) -> str:
-            for role, p in paths.items():
-                text = text.replace(str(p), f"{role} file {p.name!r}")
-            return text.replace(tmp, "")
-
-        try:
-            create = build_fluorophore(
-                record_id=body.id, name=body.name, kind=body.kind, solvent=body.solvent,
-                excitation=paths["excitation"], excitation_kind=body.excitation_kind, emission=paths["emission"],
-                quantum_yield=body.quantum_yield, extinction_peak=body.extinction_peak,
-                extinction_peak_nm=body.extinction_peak_nm, origin=body.origin, license=body.license,
-                excitation_column=body.excitation_column, emission_column=body.emission_column,
-                clip_negative=body.clip_negative)
-        except ValidationError as exc:
-            items = [{**i, "message": clean(i["message"])} for i in validation_items(exc)]
-            raise InputError(summary(items, "record"), items) from None
-        except RecursionError:
-            raise InputError("invalid record: a spectrum file is nested too deeply to read",
-                             [{"field": "", "message": "a spectrum file is nested too deeply to read"}]) from None
-        except (SpectraError, ValueError) as exc:
-            msg = clean(str(exc))
-            field = next((role for role, p in paths.items() if str(p) in str(exc)), "")
-            raise InputError(f"invalid record: {msg}", [{"field": field, "message": msg}]) from None
+    create = build_record(body)
     try:
         rec = repo.add(create, new_version=body.new_version)
     except RecordExists as exc:
