@@ -89,6 +89,10 @@ def _register_subcommands() -> None:
 
     app.command("calibrate")(calibrate)
 
+    from .sphere.cli import sphere
+
+    app.command("sphere")(sphere)
+
 
 _register_subcommands()
 

@@ -1,0 +1,346 @@
+"""Posteriors of mu_a, mu_s' and g for every row of an ``.rxt`` file: emcee on one emulator per instrument.
+
+Method (``docs/sphere.md``):
+
+1. **Pilot box.** Each row is first fitted (least squares) with adding-doubling for a laterally infinite sample
+   (iadpython) and IAD's sphere equations, i.e. without the light lost beyond the port. The pilot estimates only
+   place the prior box: ``mu_a`` from half to twice the smallest/largest pilot value, ``mu_s'`` from 1/1.5 to 1.5
+   times, ``g`` +-0.15 about the pilot range (within [0, 0.95]); log-uniform priors on ``mu_a`` and ``mu_s'``,
+   uniform on ``g``. A posterior that presses against the box is flagged (``diagnostics.at_box_edge``).
+2. **Emulator.** ``n`` full simulations of the real geometry (:mod:`simulator.sphere.forward`) at scrambled-Sobol
+   points of the box (independent seeds), each giving the diffuse light into the two ports,
+   ``ur1 - ru`` and ``ut1 - tu``, with its binomial variance; the adding-doubling ``uru`` and ``utu`` at the same
+   points. Each is interpolated by the calibration package's radial-basis smoother
+   (:class:`simulator.calibration.emulator.Smoother`, a linear smoother, so the design's Monte Carlo variance
+   propagates exactly: ``Var = sum_j w_j^2 Var_j``). ``m`` hold-out simulations at Latin-hypercube points measure
+   the emulator's own error; the excess over the Monte Carlo variances becomes an added variance.
+3. **Likelihood.** The readings ``M_R``, ``M_T`` (IAD's equations applied to the emulated port totals) and
+   ``M_U`` (closed form) against the measured ones, Gaussian with variance ``sigma_abs^2 + (sigma_rel M)^2``
+   (the stated noise model, :class:`NoiseModel`) plus the emulator's variance.
+4. **Sampling.** emcee (:func:`simulator.calibration.sampler.run`, differential-evolution moves) per row on the
+   same emulator, until the autocorrelation time settles or ``max_steps``.
+
+Rows with M_R, M_T and M_U give (mu_a, mu_s', g); rows with only M_R and M_T give (mu_a, mu_s') with g fixed
+(the row's ``g`` column, else ``g_fixed``, default 0 as IAD's ``-g``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import emcee
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..calibration.emulator import Smoother, design_points, holdout_points
+from ..calibration.sampler import run as run_chain
+from .forward import adding_doubling, simulate_readings
+from .instrument import readings, readings_jacobian, unscattered
+from .report import write_outputs
+from .rxt import RxtFile, read_rxt
+
+QUANTILES = {"p2_5": 2.5, "p16": 16.0, "median": 50.0, "p84": 84.0, "p97_5": 97.5}
+G_MAX = 0.95
+
+
+class SphereInversionError(ValueError):
+    """A file the inversion cannot handle (for example only M_R measured)."""
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """Gaussian reading noise: ``sigma = sqrt(sigma_abs^2 + (sigma_rel * M)^2)`` for each of M_R, M_T, M_U.
+
+    ``.rxt`` files carry no errors; the defaults (0.002 absolute, 1% relative) are a stated choice of the order
+    of a spectrophotometer's repeatability, not a measured figure. Set them to what the lab knows."""
+
+    sigma_abs: float = 0.002
+    sigma_rel: float = 0.01
+
+    def sigma(self, m):
+        return np.sqrt(self.sigma_abs**2 + (self.sigma_rel * np.asarray(m)) ** 2)
+
+
+@dataclass
+class Settings:
+    design_points: int | None = None
+    """Simulations in the emulator design (default 64 for (mu_a, mu_s', g), 32 for (mu_a, mu_s'))."""
+    holdout_points: int = 8
+    photons: int = 200_000
+    seed: int = 0
+    walkers: int = 24
+    max_steps: int = 3000
+    check_every: int = 250
+    g_fixed: float = 0.0
+    threads: int | None = None
+
+
+# ------------------------------------------------------------------------------------------------ emulator
+@dataclass
+class SphereEmulator:
+    """Emulated port totals over the box ``[lo, hi]`` of z = (log10 mu_a, log10 mu_s', g) (per cm) or of the
+    first two with g fixed."""
+
+    rxt: RxtFile
+    lo: np.ndarray
+    hi: np.ndarray
+    g_fixed: float | None
+    smoother: Smoother
+    y: np.ndarray
+    """Design values, shape (n, 4): ur1 - ru, ut1 - tu (Monte Carlo), uru, utu (adding-doubling)."""
+    var: np.ndarray
+    """Monte Carlo variances of the first two columns, shape (n, 2)."""
+    extra_var: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    """Emulator error variance of the two port totals measured on the hold-out points."""
+    holdout: dict = field(default_factory=dict)
+    simulations: int = 0
+    photons: int = 0
+    elapsed_s: float = 0.0
+
+    def natural(self, z):
+        """(mu_a, mu_s, g) in per cm from z."""
+        z = np.atleast_2d(z)
+        mu_a, musp = 10.0 ** z[:, 0], 10.0 ** z[:, 1]
+        g = z[:, 2] if self.g_fixed is None else np.full(z.shape[0], self.g_fixed)
+        return mu_a, musp / (1.0 - g), g
+
+    def totals(self, z):
+        """(ur1, ut1, uru, utu, ru, tu, var_ur1, var_ut1) at the rows of z."""
+        z = np.atleast_2d(z)
+        u = (z - self.lo) / (self.hi - self.lo)
+        w = self.smoother.weights(u)
+        pred = w @ self.y
+        var = (w * w) @ self.var + self.extra_var
+        mu_a, mu_s, _ = self.natural(z)
+        inst = self.rxt.instrument
+        ru, tu = unscattered(inst.n_sample, inst.n_slide, (mu_a + mu_s) * inst.thickness_mm / 10.0)
+        return pred[:, 0] + ru, pred[:, 1] + tu, pred[:, 2], pred[:, 3], ru, tu, var[:, 0], var[:, 1]
+
+    def readings(self, z):
+        """(M_R, M_T, M_U, var M_R, var M_T) predicted at the rows of z."""
+        ur1, ut1, uru, utu, ru, tu, v1, v2 = self.totals(z)
+        inst = self.rxt.instrument
+        m_r, m_t = readings(inst, ur1, ut1, uru, utu, ru, tu)
+        drr, drt, dtr, dtt = readings_jacobian(inst, ur1, ut1, uru, utu, ru, tu)
+        return m_r, m_t, tu, drr**2 * v1 + drt**2 * v2, dtr**2 * v1 + dtt**2 * v2
+
+
+def _sim_point(rxt: RxtFile, z: np.ndarray, g_fixed: float | None, photons: int, seed: int, threads) -> tuple:
+    mu_a, musp = 10.0 ** z[0], 10.0 ** z[1]
+    g = float(z[2]) if g_fixed is None else g_fixed
+    mu_s = musp / (1.0 - g)
+    s = simulate_readings(rxt.instrument, mu_a, mu_s, g, photons=photons, seed=seed, threads=threads)
+    return (s.ur1 - s.ru, s.ut1 - s.tu, s.uru, s.utu), (s.ur1_se**2, s.ut1_se**2)
+
+
+def build_emulator(rxt: RxtFile, lo: np.ndarray, hi: np.ndarray, g_fixed: float | None, settings: Settings,
+                   progress=None) -> SphereEmulator:
+    """Simulate the design and the hold-out points and fit the smoother (see the module docstring)."""
+    t0 = time.perf_counter()
+    n = settings.design_points or (64 if g_fixed is None else 32)
+    pts = design_points(lo, hi, n, settings.seed)
+    ys, vs = [], []
+    for j, z in enumerate(pts):
+        y, v = _sim_point(rxt, z, g_fixed, settings.photons, settings.seed * 100_003 + j, settings.threads)
+        ys.append(y)
+        vs.append(v)
+        if progress:
+            progress("design", j + 1, n)
+    y, var = np.array(ys), np.array(vs)
+    u = (pts - lo) / (hi - lo)
+    smoother = Smoother(u, "thin_plate_spline", 1, 0.0)
+    emu = SphereEmulator(rxt=rxt, lo=lo, hi=hi, g_fixed=g_fixed, smoother=smoother, y=y, var=var)
+    # hold-out: measured emulator error beyond the Monte Carlo variances of design and hold-out
+    m = settings.holdout_points
+    if m:
+        hp = holdout_points(lo, hi, m, settings.seed)
+        res, v_sim, v_emu = [], [], []
+        for k, z in enumerate(hp):
+            yh, vh = _sim_point(rxt, z, g_fixed, settings.photons, settings.seed * 100_003 + 50_000 + k,
+                                settings.threads)
+            wk = smoother.weights(((z - lo) / (hi - lo))[None, :])[0]
+            res.append(np.array(yh[:2]) - wk @ y[:, :2])
+            v_sim.append(vh)
+            v_emu.append((wk * wk) @ var)
+            if progress:
+                progress("holdout", k + 1, m)
+        r2, vs_, ve_ = np.array(res) ** 2, np.array(v_sim), np.array(v_emu)
+        emu.extra_var = np.maximum(0.0, np.mean(r2 - vs_ - ve_, axis=0))
+        emu.holdout = {"points": m, "rms_residual": np.sqrt(np.mean(r2, axis=0)).tolist(),
+                       "chi2_per_point": np.mean(r2 / (vs_ + ve_), axis=0).tolist(),
+                       "added_sigma": np.sqrt(emu.extra_var).tolist()}
+    emu.simulations = n + m
+    emu.photons = settings.photons
+    emu.elapsed_s = time.perf_counter() - t0
+    return emu
+
+
+# --------------------------------------------------------------------------------------------- pilot box
+def _pilot(rxt: RxtFile, row: dict, g_fixed: float | None) -> np.ndarray:
+    """Least-squares (log10 mu_a, log10 mu_s', g) of one row with adding-doubling, no lost light."""
+    inst = rxt.instrument
+    three = g_fixed is None
+
+    def model(z):
+        mu_a, musp = 10.0 ** z[0], 10.0 ** z[1]
+        g = z[2] if three else g_fixed
+        mu_s = musp / (1 - g)
+        ur1, ut1, uru, utu = adding_doubling(inst, mu_a, mu_s, g)
+        ru, tu = unscattered(inst.n_sample, inst.n_slide, (mu_a + mu_s) * inst.thickness_mm / 10.0)
+        m_r, m_t = readings(inst, ur1, ut1, uru, utu, ru, tu)
+        out = [m_r - row["m_r"], m_t - row["m_t"]]
+        if three:
+            out.append(math.log(max(float(tu), 1e-300)) - math.log(row["m_u"]))
+        return np.array(out, dtype=float)
+
+    z0 = np.array([0.0, 1.0, 0.5] if three else [0.0, 1.0])
+    lo = np.array([-4.0, -2.0, 0.0] if three else [-4.0, -2.0])
+    hi = np.array([3.0, 3.5, G_MAX] if three else [3.0, 3.5])
+    fit = least_squares(model, z0, bounds=(lo, hi), x_scale=np.array([0.3, 0.3, 0.1][: z0.size]),
+                        diff_step=1e-4, max_nfev=200)
+    return fit.x
+
+
+def prior_box(pilots: np.ndarray, three: bool) -> tuple[np.ndarray, np.ndarray]:
+    lo = pilots.min(axis=0).copy()
+    hi = pilots.max(axis=0).copy()
+    lo[0] -= math.log10(2.0)
+    hi[0] += math.log10(2.0)
+    lo[1] -= math.log10(1.5)
+    hi[1] += math.log10(1.5)
+    if three:
+        lo[2] = max(0.0, lo[2] - 0.15)
+        hi[2] = min(G_MAX, hi[2] + 0.15)
+    return lo, hi
+
+
+# --------------------------------------------------------------------------------------------- posterior
+def _summary(x: np.ndarray) -> dict:
+    return {k: float(np.percentile(x, q)) for k, q in QUANTILES.items()}
+
+
+def invert_row(emu: SphereEmulator, row: dict, noise: NoiseModel, settings: Settings, index: int) -> dict:
+    """emcee posterior of one row; returns the row's entry of ``summary.json``."""
+    three = emu.g_fixed is None
+    obs = [row["m_r"], row["m_t"]] + ([row["m_u"]] if three else [])
+    obs = np.array(obs, dtype=float)
+    s2 = noise.sigma(obs) ** 2
+    lo, hi = emu.lo, emu.hi
+    ndim = lo.size
+
+    def log_prob(z):
+        z = np.atleast_2d(z)
+        inside = np.all((z >= lo) & (z <= hi), axis=1)
+        out = np.full(z.shape[0], -np.inf)
+        if not np.any(inside):
+            return out
+        m_r, m_t, m_u, v_r, v_t = emu.readings(z[inside])
+        var_r, var_t = s2[0] + v_r, s2[1] + v_t
+        lp = -0.5 * ((m_r - obs[0]) ** 2 / var_r + np.log(var_r) + (m_t - obs[1]) ** 2 / var_t + np.log(var_t))
+        if three:
+            lp = lp - 0.5 * (m_u - obs[2]) ** 2 / s2[2]
+        out[inside] = lp
+        return out
+
+    rng = np.random.default_rng([settings.seed, index, 7])
+
+    def initial():
+        # start near the best of a random scatter over the box
+        cand = lo + rng.random((4000, ndim)) * (hi - lo)
+        best = cand[np.argsort(log_prob(cand))[-settings.walkers:]]
+        return best
+
+    backend = emcee.backends.Backend()
+    backend.reset(settings.walkers, ndim)
+    chain = run_chain(log_prob, initial, backend=backend, resumed=0, walkers=settings.walkers, ndim=ndim,
+                      max_steps=settings.max_steps, check_every=settings.check_every,
+                      seed=settings.seed * 1009 + index, tau_multiple=30.0, tau_rtol=0.1, moves="de")
+    z = chain.samples
+    mu_a, mu_s, g = emu.natural(z)
+    musp = mu_s * (1 - g)
+    m_r, m_t, _, _, _ = emu.readings(z)
+    zm = np.median(z, axis=0)
+    fr, ft, fu, vr, vt = emu.readings(zm[None, :])
+    span = hi - lo
+    edge = [bool(np.mean(z[:, k] < lo[k] + 0.01 * span[k]) > 0.05 or np.mean(z[:, k] > hi[k] - 0.01 * span[k])
+                 > 0.05) for k in range(ndim)]
+    names = ["mu_a", "mu_s_prime", "g"][:ndim]
+    entry = {
+        "row": index + 1,
+        "line": row["line"],
+        "wavelength_nm": row["wavelength_nm"],
+        "measured": {"M_R": row["m_r"], "M_T": row["m_t"], "M_U": row["m_u"]},
+        "mu_a_per_cm": _summary(mu_a),
+        "mu_s_prime_per_cm": _summary(musp),
+        "g": _summary(g) if three else {k: float(emu.g_fixed) for k in QUANTILES},
+        "g_fitted": three,
+        "fitted": {"M_R": float(fr[0]), "M_T": float(ft[0]), "M_U": float(fu[0]) if three else None,
+                   "M_R_emulator_sigma": float(np.sqrt(vr[0])), "M_T_emulator_sigma": float(np.sqrt(vt[0])),
+                   "M_R_posterior": _summary(m_r), "M_T_posterior": _summary(m_t)},
+        "diagnostics": {"converged": chain.converged, "steps": chain.steps, "walkers": chain.walkers,
+                        "acceptance_fraction": chain.acceptance_fraction,
+                        "tau": [float(t) for t in chain.tau], "samples": int(z.shape[0]),
+                        "at_box_edge": dict(zip(names, edge, strict=True)),
+                        "elapsed_s": chain.elapsed_s},
+    }
+    return entry
+
+
+def invert(rxt: RxtFile, *, noise: NoiseModel | None = None, settings: Settings | None = None,
+           progress=None) -> dict:
+    """Posteriors for every row of ``rxt``; returns the ``summary.json`` dict (see the module docstring)."""
+    noise = noise or NoiseModel()
+    settings = settings or Settings()
+    t0 = time.perf_counter()
+    if rxt.readings < 2 or any(r["m_t"] is None for r in rxt.rows):
+        raise SphereInversionError(f"{rxt.path}: the inversion needs M_R and M_T in every row (this file has "
+                                   f"{rxt.readings} reading(s) per row)")
+    three = rxt.readings == 3 and all(r["m_u"] is not None for r in rxt.rows) and all(
+        r["g"] is None for r in rxt.rows)
+    gs = {r["g"] for r in rxt.rows if r["g"] is not None}
+    if len(gs) > 1:
+        raise SphereInversionError(f"{rxt.path}: rows give different g values ({sorted(gs)[:4]}...); one emulator "
+                                   "per file needs one fixed g")
+    g_fixed = None if three else (gs.pop() if gs else settings.g_fixed)
+    pilots = np.array([_pilot(rxt, r, g_fixed) for r in rxt.rows])
+    lo, hi = prior_box(pilots, three)
+    t_pilot = time.perf_counter() - t0
+    emu = build_emulator(rxt, lo, hi, g_fixed, settings, progress)
+    rows = []
+    for i, r in enumerate(rxt.rows):
+        rows.append(invert_row(emu, r, noise, settings, i))
+        if progress:
+            progress("rows", i + 1, len(rxt.rows))
+    inst = rxt.instrument
+    return {
+        "file": rxt.path,
+        "instrument": {**asdict(inst), "has_slides": inst.has_slides},
+        "readings_per_row": rxt.readings,
+        "fitted_parameters": ["mu_a", "mu_s_prime", "g"] if three else ["mu_a", "mu_s_prime"],
+        "g_fixed": g_fixed,
+        "noise_model": {"kind": "gaussian, sigma = sqrt(sigma_abs^2 + (sigma_rel*M)^2) per reading",
+                        "sigma_abs": noise.sigma_abs, "sigma_rel": noise.sigma_rel},
+        "prior": {"mu_a_per_cm": [10 ** lo[0], 10 ** hi[0]], "mu_s_prime_per_cm": [10 ** lo[1], 10 ** hi[1]],
+                  "g": [float(lo[2]), float(hi[2])] if three else None,
+                  "kind": "log-uniform in mu_a and mu_s', uniform in g, box from an adding-doubling pilot fit"},
+        "emulator": {"design_points": emu.simulations - settings.holdout_points, "holdout": emu.holdout,
+                     "photons_per_simulation": emu.photons, "elapsed_s": emu.elapsed_s,
+                     "uru_utu": "adding-doubling (iadpython, laterally infinite sample)"},
+        "settings": asdict(settings),
+        "rows": rows,
+        "elapsed_s": time.perf_counter() - t0,
+        "pilot_elapsed_s": t_pilot,
+    }
+
+
+def invert_file(path, out_dir=None, *, noise: NoiseModel | None = None, settings: Settings | None = None,
+                progress=None) -> dict:
+    """Read an ``.rxt`` file (:func:`simulator.sphere.rxt.read_rxt`), invert every row and, with ``out_dir``,
+    write ``summary.json``, ``table.csv``, ``properties.png`` and ``medium.json`` there."""
+    summary = invert(read_rxt(path), noise=noise, settings=settings, progress=progress)
+    if out_dir is not None:
+        summary["files"] = write_outputs(summary, Path(out_dir))
+    return summary
