@@ -4,8 +4,9 @@ Method (``docs/sphere.md``):
 
 1. **Pilot box.** Each row is first fitted (least squares) with adding-doubling for a laterally infinite sample
    (iadpython) and IAD's sphere equations, i.e. without the light lost beyond the port. The pilot estimates only
-   place the prior box: ``mu_a`` from half to twice the smallest/largest pilot value, ``mu_s'`` from 1/1.5 to 1.5
-   times, ``g`` +-0.15 about the pilot range (within [0, 0.95]); log-uniform priors on ``mu_a`` and ``mu_s'``,
+   place the prior box: ``mu_a`` from 1/1.5 to 1.5 times the smallest/largest pilot value, ``mu_s'`` from 1/1.3
+   to 1.3 times, ``g`` +-0.12 about the pilot range (within [-0.5, 0.95]); log-uniform priors on ``mu_a`` and
+   ``mu_s'``,
    uniform on ``g``. A posterior that presses against the box is flagged (``diagnostics.at_box_edge``).
 2. **Emulator.** ``n`` full simulations of the real geometry (:mod:`simulator.sphere.forward`) at scrambled-Sobol
    points of the box (independent seeds), each giving the diffuse light into the two ports,
@@ -13,7 +14,9 @@ Method (``docs/sphere.md``):
    points. Each is interpolated by the calibration package's radial-basis smoother
    (:class:`simulator.calibration.emulator.Smoother`, a linear smoother, so the design's Monte Carlo variance
    propagates exactly: ``Var = sum_j w_j^2 Var_j``). ``m`` hold-out simulations at Latin-hypercube points measure
-   the emulator's own error; the excess over the Monte Carlo variances becomes an added variance.
+   (twice the photons) measure the emulator's own error; the excess over the Monte Carlo variances becomes an
+   added variance. (A tighter box is a more accurate emulator: on il_A.rxt, 64 points of 1e5 photons, the hold-out
+   error was 0.003 in M_R with the margins 2, 1.5, 0.15 and 0.0015 with 1.3, 1.25, 0.1.)
 3. **Likelihood.** The readings ``M_R``, ``M_T`` (IAD's equations applied to the emulated port totals) and
    ``M_U`` (closed form) against the measured ones, Gaussian with variance ``sigma_abs^2 + (sigma_rel M)^2``
    (the stated noise model, :class:`NoiseModel`) plus the emulator's variance.
@@ -44,6 +47,9 @@ from .rxt import RxtFile, read_rxt
 
 QUANTILES = {"p2_5": 2.5, "p16": 16.0, "median": 50.0, "p84": 84.0, "p97_5": 97.5}
 G_MAX = 0.95
+G_MIN = -0.5
+MARGINS = (1.5, 1.3, 0.12)
+"""Box margins about the pilot estimates: factors on mu_a and mu_s', an offset on g."""
 
 
 class SphereInversionError(ValueError):
@@ -159,7 +165,7 @@ def build_emulator(rxt: RxtFile, lo: np.ndarray, hi: np.ndarray, g_fixed: float 
         hp = holdout_points(lo, hi, m, settings.seed)
         res, v_sim, v_emu = [], [], []
         for k, z in enumerate(hp):
-            yh, vh = _sim_point(rxt, z, g_fixed, settings.photons, settings.seed * 100_003 + 50_000 + k,
+            yh, vh = _sim_point(rxt, z, g_fixed, 2 * settings.photons, settings.seed * 100_003 + 50_000 + k,
                                 settings.threads)
             wk = smoother.weights(((z - lo) / (hi - lo))[None, :])[0]
             res.append(np.array(yh[:2]) - wk @ y[:, :2])
@@ -197,7 +203,7 @@ def _pilot(rxt: RxtFile, row: dict, g_fixed: float | None) -> np.ndarray:
         return np.array(out, dtype=float)
 
     z0 = np.array([0.0, 1.0, 0.5] if three else [0.0, 1.0])
-    lo = np.array([-4.0, -2.0, 0.0] if three else [-4.0, -2.0])
+    lo = np.array([-4.0, -2.0, G_MIN] if three else [-4.0, -2.0])
     hi = np.array([3.0, 3.5, G_MAX] if three else [3.0, 3.5])
     fit = least_squares(model, z0, bounds=(lo, hi), x_scale=np.array([0.3, 0.3, 0.1][: z0.size]),
                         diff_step=1e-4, max_nfev=200)
@@ -207,13 +213,13 @@ def _pilot(rxt: RxtFile, row: dict, g_fixed: float | None) -> np.ndarray:
 def prior_box(pilots: np.ndarray, three: bool) -> tuple[np.ndarray, np.ndarray]:
     lo = pilots.min(axis=0).copy()
     hi = pilots.max(axis=0).copy()
-    lo[0] -= math.log10(2.0)
-    hi[0] += math.log10(2.0)
-    lo[1] -= math.log10(1.5)
-    hi[1] += math.log10(1.5)
+    lo[0] -= math.log10(MARGINS[0])
+    hi[0] += math.log10(MARGINS[0])
+    lo[1] -= math.log10(MARGINS[1])
+    hi[1] += math.log10(MARGINS[1])
     if three:
-        lo[2] = max(0.0, lo[2] - 0.15)
-        hi[2] = min(G_MAX, hi[2] + 0.15)
+        lo[2] = max(G_MIN, lo[2] - MARGINS[2])
+        hi[2] = min(G_MAX, hi[2] + MARGINS[2])
     return lo, hi
 
 

@@ -92,7 +92,7 @@ def test_malformed_file_names_line_and_value(case):
 
 
 def test_cli_exit_2_names_line_and_value(tmp_path):
-    text, where, what = BAD["port_larger_than_sphere"]
+    text, where, _ = BAD["port_larger_than_sphere"]
     bad = tmp_path / "bad.rxt"
     bad.write_text(text)
     res = CliRunner().invoke(app, ["sphere", str(bad), "--out", str(tmp_path / "out")])
