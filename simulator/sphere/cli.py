@@ -21,6 +21,8 @@ def sphere(
     photons: Annotated[int, typer.Option(help="Photons per emulator design simulation.")] = 200_000,
     design_points: Annotated[int | None, typer.Option(help="Emulator design simulations (default 64 with "
                                                       "fitted g, 32 with g fixed).")] = None,
+    max_steps: Annotated[int, typer.Option(help="Most emcee steps per row (it stops earlier once the "
+                                           "autocorrelation time settles).")] = 3000,
     seed: Annotated[int, typer.Option(help="Seed of the design, the simulations and the chains.")] = 0,
     threads: Annotated[int | None, typer.Option(help="Numba threads (default: all cores).")] = None,
 ) -> None:
@@ -41,7 +43,10 @@ def sphere(
         rxt = read_rxt(file)
     except RxtError as exc:
         fail(str(exc))
-    settings = Settings(photons=photons, design_points=design_points, seed=seed, g_fixed=g, threads=threads)
+    if max_steps < 100:
+        fail(f"--max-steps {max_steps}: must be >= 100")
+    settings = Settings(photons=photons, design_points=design_points, seed=seed, g_fixed=g, threads=threads,
+                        max_steps=max_steps, check_every=min(250, max_steps // 4))
     try:
         summary = invert(rxt, noise=NoiseModel(sigma_abs, sigma_rel), settings=settings)
     except SphereInversionError as exc:

@@ -41,7 +41,7 @@ from scipy.optimize import least_squares
 from ..calibration.emulator import Smoother, design_points, holdout_points
 from ..calibration.sampler import run as run_chain
 from .forward import adding_doubling, simulate_readings
-from .instrument import readings, readings_jacobian, unscattered
+from .instrument import readings, unscattered
 from .report import write_outputs
 from .rxt import RxtFile, read_rxt
 
@@ -128,10 +128,16 @@ class SphereEmulator:
     def readings(self, z):
         """(M_R, M_T, M_U, var M_R, var M_T) predicted at the rows of z."""
         ur1, ut1, uru, utu, ru, tu, v1, v2 = self.totals(z)
-        inst = self.rxt.instrument
-        m_r, m_t = readings(inst, ur1, ut1, uru, utu, ru, tu)
-        drr, drt, dtr, dtt = readings_jacobian(inst, ur1, ut1, uru, utu, ru, tu)
-        return m_r, m_t, tu, drr**2 * v1 + drt**2 * v2, dtr**2 * v1 + dtt**2 * v2
+        # the readings are linear in ur1 and ut1 at fixed uru, utu (instrument module), so one call on the point
+        # and its two unit steps gives the readings and their exact derivatives (for the variance)
+        w = ur1.size
+        m_r, m_t = readings(self.rxt.instrument, np.concatenate([ur1, ur1 + 1.0, ur1]),
+                            np.concatenate([ut1, ut1, ut1 + 1.0]), np.tile(uru, 3), np.tile(utu, 3), np.tile(ru, 3),
+                            np.tile(tu, 3))
+        r0, t0 = m_r[:w], m_t[:w]
+        drr, dtr = m_r[w:2 * w] - r0, m_t[w:2 * w] - t0
+        drt, dtt = m_r[2 * w:] - r0, m_t[2 * w:] - t0
+        return r0, t0, tu, drr**2 * v1 + drt**2 * v2, dtr**2 * v1 + dtt**2 * v2
 
 
 def _sim_point(rxt: RxtFile, z: np.ndarray, g_fixed: float | None, photons: int, seed: int, threads) -> tuple:

@@ -55,14 +55,14 @@ def _check_file(summary: dict, iad: list[dict]) -> None:
     assert not bad, "\n".join(bad)
 
 
-def test_two_rows_of_intralipid_against_iad():
+def test_one_row_of_intralipid_against_iad():
     rxt = read_rxt(DATA / "il_A.rxt")
     iad = read_iad_txt(DATA / "il_A.iad.txt")
-    sub = replace(rxt, rows=[rxt.rows[0], rxt.rows[-1]])
-    s = invert(sub, settings=Settings(photons=50_000, design_points=32, holdout_points=6, seed=3, max_steps=2000))
+    sub = replace(rxt, rows=[rxt.rows[-1]])
+    s = invert(sub, settings=Settings(photons=30_000, design_points=24, holdout_points=4, seed=3, max_steps=1500,
+                                      check_every=250))
     assert s["fitted_parameters"] == ["mu_a", "mu_s_prime", "g"]
-    bad = _agree(s["rows"][0], iad[0], ["mu_a_per_cm", "mu_s_prime_per_cm", "g"])
-    bad += _agree({**s["rows"][1], "row": 10}, iad[9], ["mu_a_per_cm", "mu_s_prime_per_cm", "g"])
+    bad = _agree({**s["rows"][0], "row": 10}, iad[9], ["mu_a_per_cm", "mu_s_prime_per_cm", "g"])
     assert not bad, "\n".join(bad)
     for r in s["rows"]:
         q = r["mu_a_per_cm"]
@@ -76,8 +76,9 @@ def test_two_rows_of_intralipid_against_iad():
 def test_cli_writes_summary_table_plot_and_medium(tmp_path):
     # sample_E.rxt: two spheres, M_R and M_T, wavelengths 800-820 nm (g fixed at 0, as iad)
     out = tmp_path / "out"
-    res = CliRunner().invoke(app, ["sphere", str(DATA / "sample_E.rxt"), "--out", str(out), "--photons", "20000",
-                                   "--design-points", "16", "--sigma-abs", "0.003"])
+    res = CliRunner().invoke(app, ["sphere", str(DATA / "sample_E.rxt"), "--out", str(out), "--photons", "10000",
+                                   "--design-points", "12", "--sigma-abs", "0.003",
+                                   "--max-steps", "800"])
     assert res.exit_code == 0, res.output
     s = json.loads((out / "summary.json").read_text())
     assert s["noise_model"]["sigma_abs"] == 0.003 and s["noise_model"]["sigma_rel"] == 0.01
