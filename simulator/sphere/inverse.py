@@ -7,7 +7,8 @@ Method (``docs/sphere.md``):
    place the prior box: ``mu_a`` from 1/1.5 to 1.5 times the smallest/largest pilot value, ``mu_s'`` from 1/1.3
    to 1.3 times, ``g`` +-0.12 about the pilot range (within [-0.5, 0.95]); log-uniform priors on ``mu_a`` and
    ``mu_s'``,
-   uniform on ``g``. A posterior that presses against the box is flagged (``diagnostics.at_box_edge``).
+   uniform on ``g``. Where a posterior presses against a side of the box (``diagnostics.at_box_edge``), that side
+   moves out by a factor 4 and the emulator is rebuilt, at most ``box_retries`` times (``summary["boxes"]``).
 2. **Emulator.** ``n`` full simulations of the real geometry (:mod:`simulator.sphere.forward`) at scrambled-Sobol
    points of the box (independent seeds), each giving the diffuse light into the two ports,
    ``ur1 - ru`` and ``ut1 - tu``, with its binomial variance; the adding-doubling ``uru`` and ``utu`` at the same
@@ -48,6 +49,8 @@ from .rxt import RxtFile, read_rxt
 QUANTILES = {"p2_5": 2.5, "p16": 16.0, "median": 50.0, "p84": 84.0, "p97_5": 97.5}
 G_MAX = 0.95
 G_MIN = -0.5
+GROW = 4.0
+"""Factor by which a pressed side of the box moves out (see :func:`_grow_box`)."""
 MARGINS = (1.5, 1.3, 0.12)
 """Box margins about the pilot estimates: factors on mu_a and mu_s', an offset on g."""
 
@@ -82,6 +85,8 @@ class Settings:
     check_every: int = 250
     g_fixed: float = 0.0
     threads: int | None = None
+    box_retries: int = 2
+    """Times the box may grow (and the emulator be rebuilt) when posteriors press against it."""
 
 
 # ------------------------------------------------------------------------------------------------ emulator
@@ -191,8 +196,11 @@ def build_emulator(rxt: RxtFile, lo: np.ndarray, hi: np.ndarray, g_fixed: float 
 
 
 # --------------------------------------------------------------------------------------------- pilot box
-def _pilot(rxt: RxtFile, row: dict, g_fixed: float | None) -> np.ndarray:
-    """Least-squares (log10 mu_a, log10 mu_s', g) of one row with adding-doubling, no lost light."""
+def _pilot(rxt: RxtFile, row: dict, g_fixed: float | None, start: np.ndarray | None = None) -> np.ndarray:
+    """Least-squares (log10 mu_a, log10 mu_s', g) of one row with adding-doubling, no lost light.
+
+    Starts from ``start`` (the previous row's estimate: neighbouring rows are alike) and, when that does not fit
+    the readings to 1e-3, also from a fixed default, keeping the better fit."""
     inst = rxt.instrument
     three = g_fixed is None
 
@@ -208,12 +216,18 @@ def _pilot(rxt: RxtFile, row: dict, g_fixed: float | None) -> np.ndarray:
             out.append(math.log(max(float(tu), 1e-300)) - math.log(row["m_u"]))
         return np.array(out, dtype=float)
 
-    z0 = np.array([0.0, 1.0, 0.5] if three else [0.0, 1.0])
+    default = np.array([0.0, 1.0, 0.5] if three else [0.0, 1.0])
     lo = np.array([-4.0, -2.0, G_MIN] if three else [-4.0, -2.0])
     hi = np.array([3.0, 3.5, G_MAX] if three else [3.0, 3.5])
-    fit = least_squares(model, z0, bounds=(lo, hi), x_scale=np.array([0.3, 0.3, 0.1][: z0.size]),
-                        diff_step=1e-4, max_nfev=200)
-    return fit.x
+    best = None
+    for z0 in ([start] if start is not None else []) + [default]:
+        fit = least_squares(model, np.clip(z0, lo + 1e-6, hi - 1e-6), bounds=(lo, hi),
+                            x_scale=np.array([0.3, 0.3, 0.1][: default.size]), diff_step=1e-4, max_nfev=200)
+        if best is None or fit.cost < best.cost:
+            best = fit
+        if best.cost < 0.5e-6:  # every residual below ~1e-3
+            break
+    return best.x
 
 
 def prior_box(pilots: np.ndarray, three: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -227,6 +241,32 @@ def prior_box(pilots: np.ndarray, three: bool) -> tuple[np.ndarray, np.ndarray]:
         lo[2] = max(G_MIN, lo[2] - MARGINS[2])
         hi[2] = min(G_MAX, hi[2] + MARGINS[2])
     return lo, hi
+
+
+def _grow_box(lo: np.ndarray, hi: np.ndarray, rows: list[dict], three: bool) -> tuple | None:
+    """A larger box when some row's posterior presses against a side (the pilot misplaced it, e.g. where
+    adding-doubling and the real sample disagree), or None: each pressed side moves out by ``GROW`` (a factor on
+    mu_a and mu_s', 0.15 on g, within [G_MIN, G_MAX])."""
+    lo, hi = lo.copy(), hi.copy()
+    grew = False
+    names = ["mu_a", "mu_s_prime", "g"][: lo.size]
+    keys = {"mu_a": "mu_a_per_cm", "mu_s_prime": "mu_s_prime_per_cm", "g": "g"}
+    for k, name in enumerate(names):
+        step = math.log10(GROW) if k < 2 else 0.15
+        for r in rows:
+            if not r["diagnostics"]["at_box_edge"][name]:
+                continue
+            med = r[keys[name]]["median"]
+            x = math.log10(med) if k < 2 else med
+            if x - lo[k] < hi[k] - x:
+                new = lo[k] - step if k < 2 else max(G_MIN, lo[k] - step)
+                grew |= new < lo[k]
+                lo[k] = min(lo[k], new)
+            else:
+                new = hi[k] + step if k < 2 else min(G_MAX, hi[k] + step)
+                grew |= new > hi[k]
+                hi[k] = max(hi[k], new)
+    return (lo, hi) if grew else None
 
 
 # --------------------------------------------------------------------------------------------- posterior
@@ -317,15 +357,26 @@ def invert(rxt: RxtFile, *, noise: NoiseModel | None = None, settings: Settings 
         raise SphereInversionError(f"{rxt.path}: rows give different g values ({sorted(gs)[:4]}...); one emulator "
                                    "per file needs one fixed g")
     g_fixed = None if three else (gs.pop() if gs else settings.g_fixed)
-    pilots = np.array([_pilot(rxt, r, g_fixed) for r in rxt.rows])
+    pilots = []
+    for r in rxt.rows:
+        pilots.append(_pilot(rxt, r, g_fixed, pilots[-1] if pilots else None))
+    pilots = np.array(pilots)
     lo, hi = prior_box(pilots, three)
     t_pilot = time.perf_counter() - t0
-    emu = build_emulator(rxt, lo, hi, g_fixed, settings, progress)
-    rows = []
-    for i, r in enumerate(rxt.rows):
-        rows.append(invert_row(emu, r, noise, settings, i))
-        if progress:
-            progress("rows", i + 1, len(rxt.rows))
+    boxes = []
+    for _ in range(1 + settings.box_retries):
+        emu = build_emulator(rxt, lo, hi, g_fixed, settings, progress)
+        rows = []
+        for i, r in enumerate(rxt.rows):
+            rows.append(invert_row(emu, r, noise, settings, i))
+            if progress:
+                progress("rows", i + 1, len(rxt.rows))
+        boxes.append({"lo": lo.tolist(), "hi": hi.tolist(), "rows_at_edge": sum(
+            any(r["diagnostics"]["at_box_edge"].values()) for r in rows), "emulator_s": emu.elapsed_s})
+        grown = _grow_box(lo, hi, rows, three)
+        if grown is None:
+            break
+        lo, hi = grown
     inst = rxt.instrument
     return {
         "file": rxt.path,
@@ -342,6 +393,7 @@ def invert(rxt: RxtFile, *, noise: NoiseModel | None = None, settings: Settings 
                      "photons_per_simulation": emu.photons, "elapsed_s": emu.elapsed_s,
                      "uru_utu": "adding-doubling (iadpython, laterally infinite sample)"},
         "settings": asdict(settings),
+        "boxes": boxes,
         "rows": rows,
         "elapsed_s": time.perf_counter() - t0,
         "pilot_elapsed_s": t_pilot,
