@@ -63,7 +63,7 @@ def main() -> None:
     out = {
         "file": FILE.name, "rows": len(rows), "threads": a.threads, "photons_per_simulation": a.photons,
         "total_s": total, "pilot_s": s["pilot_elapsed_s"], "emulator_s": s["emulator"]["elapsed_s"],
-        "simulations": s["emulator"]["design_points"] + s["emulator"]["holdout"].get("points", 0),
+        "simulations": s["emulator"]["simulations"], "emulators": s["emulator"]["count"],
         "sampling_s_per_row": sum(r["diagnostics"]["elapsed_s"] for r in rows) / len(rows),
         "converged_rows": sum(r["diagnostics"]["converged"] for r in rows),
         "baseline_one_simulation_s": one_sim, "baseline_iad_s": iad_s,

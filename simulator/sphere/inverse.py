@@ -9,7 +9,8 @@ Method (``docs/sphere.md``):
    ``mu_s'``,
    uniform on ``g``. Where a posterior presses against a side of the box (``diagnostics.at_box_edge``), that side
    moves out by a factor 4 and the emulator is rebuilt, at most ``box_retries`` times (``summary["boxes"]``).
-2. **Emulator.** ``n`` full simulations of the real geometry (:mod:`simulator.sphere.forward`) at scrambled-Sobol
+2. **Emulator.** One per file, or one per group of rows whose pilots lie within a factor 3 of each other
+   (:func:`group_rows`). ``n`` full simulations of the real geometry (:mod:`simulator.sphere.forward`) at scrambled-Sobol
    points of the box (independent seeds), each giving the diffuse light into the two ports,
    ``ur1 - ru`` and ``ut1 - tu``, with its binomial variance; the adding-doubling ``uru`` and ``utu`` at the same
    points. Each is interpolated by the calibration package's radial-basis smoother
@@ -49,6 +50,8 @@ from .rxt import RxtFile, read_rxt
 QUANTILES = {"p2_5": 2.5, "p16": 16.0, "median": 50.0, "p84": 84.0, "p97_5": 97.5}
 G_MAX = 0.95
 G_MIN = -0.5
+GROUP_SPAN = 3.0
+"""Largest spread (factor) of pilot mu_a or mu_s' among the rows that share one emulator."""
 GROW = 4.0
 """Factor by which a pressed side of the box moves out (see :func:`_grow_box`)."""
 MARGINS = (1.5, 1.3, 0.12)
@@ -230,6 +233,25 @@ def _pilot(rxt: RxtFile, row: dict, g_fixed: float | None, start: np.ndarray | N
     return best.x
 
 
+def group_rows(pilots: np.ndarray, three: bool) -> list[list[int]]:
+    """Rows whose pilot estimates lie within ``GROUP_SPAN`` of each other share one emulator (in the order of
+    their pilot mu_a); a file whose rows span more (e.g. a dilution series of ink) gets one emulator per group,
+    because one emulator over a box of a factor 100 is far less accurate (measured on sevick_A.rxt: hold-out
+    error 0.01 in M_R against 0.001 over a factor-4 box)."""
+    order = np.argsort(pilots[:, 0], kind="stable")
+    groups: list[list[int]] = []
+    for i in order:
+        if groups:
+            g = pilots[groups[-1] + [i]]
+            span = g.max(axis=0) - g.min(axis=0)
+            if span[0] <= math.log10(GROUP_SPAN) and span[1] <= math.log10(GROUP_SPAN) and (
+                    not three or span[2] <= 0.3):
+                groups[-1].append(int(i))
+                continue
+        groups.append([int(i)])
+    return [sorted(g) for g in groups]
+
+
 def prior_box(pilots: np.ndarray, three: bool) -> tuple[np.ndarray, np.ndarray]:
     lo = pilots.min(axis=0).copy()
     hi = pilots.max(axis=0).copy()
@@ -357,27 +379,36 @@ def invert(rxt: RxtFile, *, noise: NoiseModel | None = None, settings: Settings 
         raise SphereInversionError(f"{rxt.path}: rows give different g values ({sorted(gs)[:4]}...); one emulator "
                                    "per file needs one fixed g")
     g_fixed = None if three else (gs.pop() if gs else settings.g_fixed)
-    pilots = []
+    pilot_list: list[np.ndarray] = []
     for r in rxt.rows:
-        pilots.append(_pilot(rxt, r, g_fixed, pilots[-1] if pilots else None))
-    pilots = np.array(pilots)
-    lo, hi = prior_box(pilots, three)
+        pilot_list.append(_pilot(rxt, r, g_fixed, pilot_list[-1] if pilot_list else None))
+    pilots = np.array(pilot_list)
     t_pilot = time.perf_counter() - t0
-    boxes = []
-    for _ in range(1 + settings.box_retries):
-        emu = build_emulator(rxt, lo, hi, g_fixed, settings, progress)
-        rows = []
-        for i, r in enumerate(rxt.rows):
-            rows.append(invert_row(emu, r, noise, settings, i))
-            if progress:
-                progress("rows", i + 1, len(rxt.rows))
-        boxes.append({"lo": lo.tolist(), "hi": hi.tolist(), "rows_at_edge": sum(
-            any(r["diagnostics"]["at_box_edge"].values()) for r in rows), "emulator_s": emu.elapsed_s})
-        grown = _grow_box(lo, hi, rows, three)
-        if grown is None:
-            break
-        lo, hi = grown
+    rows: list[dict] = [{} for _ in rxt.rows]
+    emulators = []
+    for group in group_rows(pilots, three):
+        lo, hi = prior_box(pilots[group], three)
+        boxes = []
+        for _ in range(1 + settings.box_retries):
+            emu = build_emulator(rxt, lo, hi, g_fixed, settings, progress)
+            for i in group:
+                rows[i] = invert_row(emu, rxt.rows[i], noise, settings, i)
+                if progress:
+                    progress("rows", sum(bool(r) for r in rows), len(rxt.rows))
+            boxes.append({"mu_a_per_cm": [10 ** lo[0], 10 ** hi[0]], "mu_s_prime_per_cm": [10 ** lo[1], 10 ** hi[1]],
+                          "g": [float(lo[2]), float(hi[2])] if three else None,
+                          "rows_at_edge": sum(any(rows[i]["diagnostics"]["at_box_edge"].values()) for i in group),
+                          "design_points": emu.simulations - settings.holdout_points, "holdout": emu.holdout,
+                          "elapsed_s": emu.elapsed_s})
+            grown = _grow_box(lo, hi, [rows[i] for i in group], three)
+            if grown is None:
+                break
+            lo, hi = grown
+        for i in group:
+            rows[i]["diagnostics"]["emulator"] = len(emulators)
+        emulators.append({"rows": [i + 1 for i in group], "boxes": boxes})
     inst = rxt.instrument
+    every = [b for e in emulators for b in e["boxes"]]
     return {
         "file": rxt.path,
         "instrument": {**asdict(inst), "has_slides": inst.has_slides},
@@ -386,14 +417,14 @@ def invert(rxt: RxtFile, *, noise: NoiseModel | None = None, settings: Settings 
         "g_fixed": g_fixed,
         "noise_model": {"kind": "gaussian, sigma = sqrt(sigma_abs^2 + (sigma_rel*M)^2) per reading",
                         "sigma_abs": noise.sigma_abs, "sigma_rel": noise.sigma_rel},
-        "prior": {"mu_a_per_cm": [10 ** lo[0], 10 ** hi[0]], "mu_s_prime_per_cm": [10 ** lo[1], 10 ** hi[1]],
-                  "g": [float(lo[2]), float(hi[2])] if three else None,
-                  "kind": "log-uniform in mu_a and mu_s', uniform in g, box from an adding-doubling pilot fit"},
-        "emulator": {"design_points": emu.simulations - settings.holdout_points, "holdout": emu.holdout,
-                     "photons_per_simulation": emu.photons, "elapsed_s": emu.elapsed_s,
+        "prior": {"kind": "log-uniform in mu_a and mu_s', uniform in g, in the box of the row's emulator "
+                          "(emulators[k].boxes[-1]), placed by an adding-doubling pilot fit"},
+        "emulators": emulators,
+        "emulator": {"count": len(emulators), "builds": len(every),
+                     "simulations": sum(b["design_points"] + settings.holdout_points for b in every),
+                     "photons_per_simulation": settings.photons, "elapsed_s": sum(b["elapsed_s"] for b in every),
                      "uru_utu": "adding-doubling (iadpython, laterally infinite sample)"},
         "settings": asdict(settings),
-        "boxes": boxes,
         "rows": rows,
         "elapsed_s": time.perf_counter() - t0,
         "pilot_elapsed_s": t_pilot,

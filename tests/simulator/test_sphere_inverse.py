@@ -37,10 +37,15 @@ def read_iad_txt(path: Path) -> list[dict]:
 
 
 def _agree(entry: dict, ref: dict, params) -> list[str]:
+    """Median within 5% of iad, or iad inside the 95% interval; for mu_a and mu_s' also within 5% of iad's
+    mu_a + mu_s' (a value iad puts at 0, as mu_s' in sevick_A's first row, has no relative error and lies
+    outside every log-uniform prior)."""
     bad = []
+    floor = REL * (ref["mu_a_per_cm"] + ref["mu_s_prime_per_cm"])
     for p in params:
         q, r = entry[p], ref[p]
-        ok = abs(q["median"] / r - 1) < REL or q["p2_5"] <= r <= q["p97_5"]
+        ok = (r != 0 and abs(q["median"] / r - 1) < REL) or q["p2_5"] <= r <= q["p97_5"] or (
+            p != "g" and abs(q["median"] - r) < floor)
         if not ok:
             bad.append(f"row {entry['row']} {p}: fluorosim {q['median']:.4g} [{q['p2_5']:.4g}, {q['p97_5']:.4g}] "
                        f"vs iad {r:.4g}")
