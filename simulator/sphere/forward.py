@@ -42,6 +42,7 @@ def slab_scene(inst: Instrument, mu_a_per_cm: float, mu_s_per_cm: float, g: floa
                       "n_above": 1.0, "n_below": 1.0}
     if inst.has_slides:
         geometry["slides"] = {"thickness_cm": inst.slide_thickness_mm / 10.0, "n": inst.n_slide}
+    detectors: list[dict]
     if inst.num_spheres == 0:
         detectors = [{"name": "R_port", "face": "top"}, {"name": "T_port", "face": "bottom"}]
     else:

@@ -230,6 +230,7 @@ def _pilot(rxt: RxtFile, row: dict, g_fixed: float | None, start: np.ndarray | N
             best = fit
         if best.cost < 0.5e-6:  # every residual below ~1e-3
             break
+    assert best is not None
     return best.x
 
 
@@ -299,8 +300,7 @@ def _summary(x: np.ndarray) -> dict:
 def invert_row(emu: SphereEmulator, row: dict, noise: NoiseModel, settings: Settings, index: int) -> dict:
     """emcee posterior of one row; returns the row's entry of ``summary.json``."""
     three = emu.g_fixed is None
-    obs = [row["m_r"], row["m_t"]] + ([row["m_u"]] if three else [])
-    obs = np.array(obs, dtype=float)
+    obs = np.array([row["m_r"], row["m_t"]] + ([row["m_u"]] if three else []), dtype=float)
     s2 = noise.sigma(obs) ** 2
     lo, hi = emu.lo, emu.hi
     ndim = lo.size
@@ -349,7 +349,7 @@ def invert_row(emu: SphereEmulator, row: dict, noise: NoiseModel, settings: Sett
         "measured": {"M_R": row["m_r"], "M_T": row["m_t"], "M_U": row["m_u"]},
         "mu_a_per_cm": _summary(mu_a),
         "mu_s_prime_per_cm": _summary(musp),
-        "g": _summary(g) if three else {k: float(emu.g_fixed) for k in QUANTILES},
+        "g": _summary(g) if three else {k: float(emu.g_fixed or 0.0) for k in QUANTILES},
         "g_fitted": three,
         "fitted": {"M_R": float(fr[0]), "M_T": float(ft[0]), "M_U": float(fu[0]) if three else None,
                    "M_R_emulator_sigma": float(np.sqrt(vr[0])), "M_T_emulator_sigma": float(np.sqrt(vt[0])),
@@ -385,7 +385,7 @@ def invert(rxt: RxtFile, *, noise: NoiseModel | None = None, settings: Settings 
     pilots = np.array(pilot_list)
     t_pilot = time.perf_counter() - t0
     rows: list[dict] = [{} for _ in rxt.rows]
-    emulators = []
+    emulators: list[dict] = []
     for group in group_rows(pilots, three):
         lo, hi = prior_box(pilots[group], three)
         boxes = []

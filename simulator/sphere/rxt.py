@@ -228,7 +228,7 @@ def parse_rxt(text: str, path: str = "<rxt>") -> RxtFile:
             raise s.error(legend_line, f"data legend {legend!r}: a 'u' (M_U) column needs a 't' (M_T) column")
         readings = 1 + ("t" in labels) + ("u" in labels)
 
-    rows = []
+    rows: list[dict] = []
     for toks in by_line[legend_line:]:
         if not toks:
             continue
@@ -242,7 +242,8 @@ def parse_rxt(text: str, path: str = "<rxt>") -> RxtFile:
             if not math.isfinite(x):
                 raise s.error(line, f"row value {tok!r} is not a finite number")
             values.append(x)
-        row = {"line": line, "wavelength_nm": None, "m_r": None, "m_t": None, "m_u": None, "g": None}
+        row: dict[str, float | int | None] = {"line": line, "wavelength_nm": None, "m_r": None, "m_t": None,
+                                              "m_u": None, "g": None}
         if labels is None:
             with_wl = values[0] > 1.0  # IAD: a first value above 1 is the wavelength
             want = readings + with_wl
@@ -260,13 +261,14 @@ def parse_rxt(text: str, path: str = "<rxt>") -> RxtFile:
             for c, x in zip(labels, values, strict=True):
                 row[SUPPORTED_LABELS[c]] = x
         for key, name in (("m_r", "M_R"), ("m_t", "M_T"), ("m_u", "M_U")):
-            x = row[key]
-            if x is not None and not 0.0 <= x <= 1.0:
-                raise s.error(line, f"{name} = {x:g} must be in [0, 1]")
-        if row["g"] is not None and not -1.0 < row["g"] < 1.0:
-            raise s.error(line, f"g = {row['g']:g} must be in (-1, 1)")
-        if row["wavelength_nm"] is not None and not row["wavelength_nm"] > 0:
-            raise s.error(line, f"wavelength = {row['wavelength_nm']:g} must be > 0 nm")
+            v = row[key]
+            if v is not None and not 0.0 <= v <= 1.0:
+                raise s.error(line, f"{name} = {v:g} must be in [0, 1]")
+        g, wl_nm = row["g"], row["wavelength_nm"]
+        if g is not None and not -1.0 < g < 1.0:
+            raise s.error(line, f"g = {g:g} must be in (-1, 1)")
+        if wl_nm is not None and not wl_nm > 0:
+            raise s.error(line, f"wavelength = {wl_nm:g} must be > 0 nm")
         if row["m_u"] == 0.0:
             row["m_u"] = None  # IAD: an M_U of 0 is "not measured"
         rows.append(row)
@@ -275,7 +277,7 @@ def parse_rxt(text: str, path: str = "<rxt>") -> RxtFile:
     wl = [r["wavelength_nm"] is not None for r in rows]
     if any(wl) and not all(wl):
         first = rows[wl.index(not wl[0])]["line"]
-        raise s.error(first, "some rows have a wavelength and some do not")
+        raise s.error(int(first or 0), "some rows have a wavelength and some do not")
     return RxtFile(path=path, instrument=instrument, readings=readings, rows=rows, comments=comments)
 
 
