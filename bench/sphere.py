@@ -50,8 +50,10 @@ def main() -> None:
     simulate_readings(rxt.instrument, 1.3, 28.0, 0.55, photons=a.photons, seed=2, threads=a.threads)
     one_sim = time.perf_counter() - t
     t = time.perf_counter()
+    cpu0 = time.process_time()
     s = invert(rxt, settings=Settings(photons=a.photons, design_points=a.design_points, threads=a.threads))
     total = time.perf_counter() - t
+    cpu = time.process_time() - cpu0
     iad_s = None
     if a.iad:
         with tempfile.TemporaryDirectory() as d:
@@ -62,7 +64,7 @@ def main() -> None:
     rows = s["rows"]
     out = {
         "file": FILE.name, "rows": len(rows), "threads": a.threads, "photons_per_simulation": a.photons,
-        "total_s": total, "pilot_s": s["pilot_elapsed_s"], "emulator_s": s["emulator"]["elapsed_s"],
+        "total_s": total, "cpu_s": cpu, "pilot_s": s["pilot_elapsed_s"], "emulator_s": s["emulator"]["elapsed_s"],
         "simulations": s["emulator"]["simulations"], "emulators": s["emulator"]["count"],
         "sampling_s_per_row": sum(r["diagnostics"]["elapsed_s"] for r in rows) / len(rows),
         "converged_rows": sum(r["diagnostics"]["converged"] for r in rows),
@@ -74,7 +76,7 @@ def main() -> None:
         return
     print(f"{FILE.name}: {len(rows)} rows on {a.threads} threads ({os.cpu_count()} CPUs), load {load0[0]:.1f} -> "
           f"{load1[0]:.1f}")
-    print(f"  fluorosim sphere total   {total:8.1f} s   (target < 300 s)")
+    print(f"  fluorosim sphere total   {total:8.1f} s   (target < 300 s); CPU time {cpu:.1f} s")
     print(f"    pilot (AD) box         {out['pilot_s']:8.1f} s")
     print(f"    emulator               {out['emulator_s']:8.1f} s   ({out['simulations']} simulations of "
           f"{a.photons} photons)")
