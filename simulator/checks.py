@@ -276,7 +276,8 @@ def energy_checks(scene, result, ki: KernelInputs) -> list[Check]:
                        f">= -{N_SIGMA:g} sigma - {allowance:.3g} (the most that emission bluer than the absorbed "
                        "light could gain)"), "bound: an emission loses energy (the anti-Stokes allowance aside)",
                       allowance))
-    out.append(_stokes_expected(scene, result, ki, e0))
+    if scene.medium.fluorophores:
+        out.append(_stokes_expected(scene, result, ki, e0))
     out += _quantum_yield_checks(scene, result, ki)
     return out
 
@@ -337,8 +338,6 @@ def _stokes_expected(scene, result, ki: KernelInputs, e0: float) -> Check:
     sl = result.energy_ledger.get("stokes_loss", math.nan)
     sl_se = result.energy_ledger_stderr.get("stokes_loss", 0.0)
     fls = scene.medium.fluorophores
-    if not fls:
-        return _not_assessable(name, sl, sl_se, model, "no fluorophore")
     if ki.source_line < 0:
         return _not_assessable(name, sl, sl_se, model, "spectral source: the energies of the absorbed photons are "
                                                        "not tallied")
@@ -355,11 +354,11 @@ def _stokes_expected(scene, result, ki: KernelInputs, e0: float) -> Check:
         mean_e = float(em[i] @ energy)
         expected += t.emitted * (e_src - mean_e) / e0
         var += t.emitted * n * float(em[i] @ (energy - mean_e) ** 2)
-        # a cascade emission absorbed a fluorescence photon instead of a source photon: it loses less, by at most
-        # e_source - (the reddest energy any dye emits)
+        # a cascade emission absorbed a fluorescence photon instead of a source photon: its loss differs by
+        # e_source - e_absorbed, at most the largest |e_source - e_m| over the bins any dye emits in
         fc = _cascade_fraction(scene, result, ki, i, mu_f, em, path, trapped)
-        reddest = min(float(energy[em[j] > 0].min()) for j in range(len(fls)))
-        uncertainty += fc * (t.emitted + N_SIGMA * t.emitted_stderr) * max(e_src - reddest, 0.0) / e0
+        spread = max(float(np.abs(e_src - energy[em[j] > 0]).max()) for j in range(len(fls)))
+        uncertainty += fc * (t.emitted + N_SIGMA * t.emitted_stderr) * spread / e0
     err = math.sqrt(var) / (n * e0)
     if uncertainty > 0.1 * abs(expected):
         return _not_assessable(name, sl, sl_se, model, f"cascades: up to {uncertainty / max(abs(expected), 1e-300):.0%}"
@@ -916,8 +915,8 @@ def spectral_checks(scene, result, ki: KernelInputs, rng_seed: int) -> tuple[lis
                 **common, spectral_angle_noise_floor_deg=float(floor.mean()), angle_to_expected_deg=to_expected,
                 passed=bool(ok), verdict="passed" if ok else "failed",
                 threshold=(f"|centroid shift - expected ({expected_shift:.3g} nm)| <= {N_SIGMA:g} sigma + model "
-                           f"uncertainty {u_c:.3g} nm (= {tol_shift:.3g} nm) and angle to the expected SPD <= noise "
-                           f"floor (mean + {N_SIGMA:g} sd) + model uncertainty {u_a:.3g} deg (= {tol_angle:.3g} deg)"),
+                           f"uncertainty {u_c:.3g} nm (= {tol_shift:.4g} nm) and angle to the expected SPD <= noise "
+                           f"floor (mean + {N_SIGMA:g} sd) + model uncertainty {u_a:.3g} deg (= {tol_angle:.4g} deg)"),
             ))
     return out, notes
 

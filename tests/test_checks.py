@@ -33,6 +33,8 @@ from scipy import stats
 
 from simulator import simulate
 from simulator.checks import MIN_COUNTS, N_SIGMA, Checks, run_checks
+
+STOKES_EXPECTED = "Stokes loss = emission events x mean energy lost"
 from simulator.lower import lower_scene
 from simulator.result import SimulationResult
 from simulator.scene import Scene
@@ -146,10 +148,13 @@ def test_correct_scenes_pass(which, request):
     c = r.checks
     assert isinstance(c, Checks)
     assert c.passed, c.model_dump()
-    assert all(e.passed for e in c.energy), [e for e in c.energy if not e.passed]
+    assert all(e.verdict != "failed" for e in c.energy), [e for e in c.energy if e.verdict == "failed"]
     assert all(s.passed for s in c.spectral), [s for s in c.spectral if not s.passed]
-    # every energy check is present (2 ledgers, one per detector, Stokes, one per fluorophore)
-    assert len(c.energy) == 2 + len(scene.detectors) + 1 + len(scene.medium.fluorophores)
+    # every energy check is present (2 ledgers, one per detector, Stokes >= 0; with fluorophores the expected Stokes
+    # loss and two per fluorophore)
+    nf = len(scene.medium.fluorophores)
+    assert len(c.energy) == 2 + len(scene.detectors) + 1 + (1 + 2 * nf if nf else 0)
+    assert c.assessable == sum(e.verdict != "not_assessable" for e in c.energy) + len(c.spectral)
     for e in c.energy:
         assert e.threshold and math.isfinite(e.value) and e.stderr >= 0
     if which == "slab":
@@ -162,9 +167,9 @@ def test_correct_scenes_pass(which, request):
         # the threshold text states the rule and the numeric tolerances it applied
         assert "sigma" in s.threshold and "centroid" in s.threshold and "angle" in s.threshold
         tol_nm = float(re.search(r"\(= ([0-9.e+-]+) nm\)", s.threshold).group(1))
-        tol = N_SIGMA * s.centroid_shift_nm_stderr + 0.5 * abs(s.expected_centroid_shift_nm) + 0.5 * \
-            scene.spectral_grid.step_nm
+        tol = N_SIGMA * s.centroid_shift_nm_stderr + s.model_centroid_uncertainty_nm
         assert tol_nm == pytest.approx(tol, rel=2e-3)
+        assert s.model and s.verdict == "passed"
         assert re.search(r"\(= [0-9.e+-]+ deg\)", s.threshold)
         assert s.counts >= MIN_COUNTS
     # the checks read only the scene and the result: checking a stored (JSON round-tripped) result again gives
@@ -266,8 +271,9 @@ def test_negative_stokes_loss_fails(example):
         chk = _check(c, "Stokes loss is non-negative")
         assert chk.value == pytest.approx(sigma * se) and chk.stderr == pytest.approx(se)
         assert chk.passed is should_pass
-        assert c.passed is should_pass
-        assert _failed(c) == (set() if should_pass else {"Stokes loss is non-negative"})
+        assert c.passed is (should_pass and STOKES_EXPECTED not in _failed(c))
+        # the expected-Stokes check (where assessable) fails too: the loss no longer matches the emissions
+        assert _failed(c) - {STOKES_EXPECTED} == (set() if should_pass else {"Stokes loss is non-negative"})
 
 
 def test_fluorophore_emitting_more_than_its_quantum_yield_allows_fails(example):
@@ -285,7 +291,7 @@ def test_fluorophore_emitting_more_than_its_quantum_yield_allows_fails(example):
         assert chk.value == pytest.approx(sigma * err) and chk.stderr == pytest.approx(err)
         assert chk.passed is should_pass
         assert c.passed is should_pass
-        assert _failed(c) == (set() if should_pass else {name})
+        assert _failed(c) - {STOKES_EXPECTED} == (set() if should_pass else {name})
 
 
 # ---------------------------------------------------------------------------- 3. spectral agreement
@@ -318,7 +324,8 @@ def test_wrong_reference_spectrum_fails(dilute_thin):
     wrong["medium"]["fluorophores"][0]["emission"] = {"wavelength_nm": wm, "relative": m}
     wrong = Scene.model_validate(wrong)
     c = run_checks(wrong, r)
-    assert all(e.passed for e in c.energy)  # the energy books are still right
+    # the energy books are still right, except that the Stokes loss no longer matches the (wrong) emission energies
+    assert all(e.verdict != "failed" for e in c.energy if e.name != STOKES_EXPECTED)
     for det in ("side", "transmitted"):
         s = _entry(c, det)
         good = _entry(r.checks, det)
@@ -365,9 +372,12 @@ def test_inner_filter_red_shift():
     mu_a = math.log(10) * 6.0e-5 * 1.0e5 * np.exp(-0.5 * ((lam - 500.0) / 25.0) ** 2)
     fe = e * np.exp(-mu_a * 0.5)
     mine = (lam * fe).sum() / fe.sum() - (lam * e).sum() / e.sum()
-    assert s.expected_centroid_shift_nm == pytest.approx(mine, rel=1e-3)
-    assert 1 / 3 <= s.centroid_shift_nm / s.expected_centroid_shift_nm <= 3
-    assert s.passed and r.checks.passed
+    assert s.first_order_centroid_shift_nm == pytest.approx(mine, rel=1e-3)
+    assert 1 / 3 <= s.centroid_shift_nm / s.first_order_centroid_shift_nm <= 3
+    # QY = 1 with strong self-absorption: the dye's emissions are largely cascades, which the straight-path model
+    # (emission from the excitation sites) does not follow: not assessable, and the verdict does not fail
+    assert s.verdict == "not_assessable" and "cascades" in s.reason
+    assert r.checks.passed
 
 
 # ---------------------------------------------------------------------------- 5. bootstrap calibration
