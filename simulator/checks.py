@@ -698,25 +698,31 @@ def expected_shape(scene, result, ki: KernelInputs, det: int, i: int, *, mu_f: n
                            reason=f"cascades: up to {fc:.0%} of the dye's emissions are excited by fluorescence, away "
                                   "from the excitation sites")
     diffusive = float(mu_sr[band].min()) * length >= DIFFUSIVE_MFP
-    mu_eff = np.sqrt(3.0 * mu_a * (mu_a + mu_sr))
+    mu_eff = np.sqrt(3.0 * mu_a * (mu_a + mu_sr))  # >= sqrt(3) mu_a: the stronger of the two attenuations
     if diffusive:
         best = e * np.exp(-mu_eff * length)
-        alts += [("distance L / 2", e * np.exp(-mu_eff * 0.5 * length)), ("distance 2 L", e * np.exp(-mu_eff * 2.0 * length))]
+        alts += [("distance L / 2", e * np.exp(-mu_eff * 0.5 * length)),
+                 ("distance 2 L", e * np.exp(-mu_eff * 2.0 * length))]
         alts += [("transport's spectral dependence", b * np.exp(-mu_eff * length)) for b in elastic]
         if ki.has_walls:
             alts.append(("light guided by the walls around the liquid", e))  # unattenuated at worst
         model = (f"diffusion: emission x exp(-mu_eff L), L = {length:.3g} cm from the mean excitation point to the "
                  "face (Farrell, Patterson & Wilson 1992)")
+        far = e * np.exp(-mu_eff * 2.0 * length)
     else:
-        best = e.copy()
-        alts += [("reabsorption over a long path", e * np.exp(-mu_a * 3.0 * path)),
-                 ("reabsorption, diffusive", e * np.exp(-mu_eff * 3.0 * max(length, diag)))]
-        alts += [("transport's spectral dependence", b) for b in elastic]
-        model = ("emission, negligible reabsorption (between the straight-path and diffusive regimes: mu_s' L = "
-                 f"{float(mu_sr[band].min()) * length:.3g} ... {float(mu_sr[band].max()) * length:.3g})")
+        # between the regimes no model is accurate: the first-order inner filter, bracketed by no reabsorption and
+        # by the diffusive attenuation over three times the distance
+        reach = max(length, 1.0 / max(float(mu_sr[band].min()), 1e-12))
+        k = _attenuation(mu_a, mu_sr, reach)
+        best = e * np.exp(-k * reach)
+        far = e * np.exp(-mu_eff * 3.0 * reach)
+        alts += [("reabsorption (none)", e.copy()), ("reabsorption (diffusive, 3 L)", far)]
+        alts += [("transport's spectral dependence", b * np.exp(-k * reach)) for b in elastic]
+        model = (f"first-order inner filter over L = {reach:.3g} cm, bracketed by none and by exp(-3 mu_eff L) "
+                 f"(between the straight-path and diffusive regimes: mu_s' L = {float(mu_sr[band].min()) * length:.3g}"
+                 f" ... {float(mu_sr[band].max()) * length:.3g})")
     if fc > 0:
-        alts += [("cascades", _mix(best, e, fc)),
-                 ("cascades", _mix(best, e * np.exp(-mu_eff * 3.0 * max(length, diag)), fc))]
+        alts += [("cascades", _mix(best, e, fc)), ("cascades", _mix(best, far, fc))]
     return Expectation(model=model, shape=best.tolist(), alternatives=[(k, a.tolist()) for k, a in alts])
 
 
