@@ -93,7 +93,7 @@ def test_summary_keys_and_checks(recovered):
     assert set(s["diagnostics"]["autocorr_time"]) == {"conc", "mus", "scale"}
     checks = s["checks"]
     assert {"passed", "energy", "spectral", "lab_data", "forward_model_at_best_fit"} <= set(checks)
-    assert all(c["passed"] for c in checks["energy"])
+    assert all(c["verdict"] != "failed" for c in checks["energy"]) and checks["failed"] == 0
     # the best fit explains the data: chi-square per degree of freedom within 4 sigma of its distribution
     assert checks["lab_data"]["passed"], checks["lab_data"]
     assert checks["lab_data"]["dof"] == 46 - 3

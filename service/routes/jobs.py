@@ -58,10 +58,13 @@ def _row(store, job_id: str) -> JobRow:
 
 @functools.cache
 def code_version() -> str:
-    """The installed fluorosim version (cached: reading package metadata costs milliseconds)."""
+    """The installed fluorosim version and the checks' rules version (cached: reading package metadata costs
+    milliseconds). Part of the cache key: a result checked by older rules (simulator.checks.CHECKS_VERSION) is
+    not served as current."""
     from simulator.api import package_version
+    from simulator.checks import CHECKS_VERSION
 
-    return package_version()
+    return f"{package_version()}+checks{CHECKS_VERSION}"
 
 
 def _submit(sub, state, store, response: Response) -> JobPublic:

@@ -345,9 +345,12 @@ def calibrate(spec: CalibrationSpec | dict | str | Path, data: LabData | str | P
     if progress is not None:
         progress("best-fit simulation", 1, 1)
     checks = best["result"].checks.model_dump(mode="json")
-    checks["lab_data"] = best["chi2"]
-    checks["forward_model_at_best_fit"] = best["emulator_check"]
-    checks["passed"] = bool(checks["passed"] and best["chi2"]["passed"] and best["emulator_check"]["passed"])
+    # the same verdicts as the simulation's checks (simulator.checks): both fit checks are assessed
+    for key, extra in (("lab_data", best["chi2"]), ("forward_model_at_best_fit", best["emulator_check"])):
+        checks[key] = {**extra, "verdict": "passed" if extra["passed"] else "failed"}
+        checks["assessable"] += 1
+        checks["failed"] += 0 if extra["passed"] else 1
+    checks["passed"] = checks["failed"] == 0
 
     from ..api import package_version, scene_sha256
 
