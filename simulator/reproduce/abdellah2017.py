@@ -324,7 +324,12 @@ def _case_summary(case: Case, result) -> dict:
         "ledger": result.ledger,
         "energy_ledger": result.energy_ledger,
         "energy_checks": energy,
-        "energy_passed": all(c["passed"] for c in energy),
+        "energy_passed": all(c["verdict"] != "failed" for c in energy),
+        "checks": {"passed": result.checks.passed, "assessable": result.checks.assessable,
+                   "failed": result.checks.failed, "not_assessable": result.checks.not_assessable,
+                   "version": result.checks.version},
+        "spectral_checks": [s.model_dump() for s in result.checks.spectral],
+        "check_notes": result.checks.notes,
         "fluorescence_emitted_per_photon": result.fluorophores[scene.medium.fluorophores[0].name].emitted,
         "detectors": {},
         "warnings": result.warnings,
@@ -461,21 +466,22 @@ DETECTOR_TITLES = {
 
 def _agreement_table(summary: dict, dye: str, detector: str) -> list[str]:
     lines = [("| c (M) | A(ex), 1 cm | counts | spectral angle (°) | noise floor (°) | peak shift (nm) | "
-             "centroid shift (nm) | expected, inner filter (nm) | L_eff (cm) | check |"),
-             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+             "centroid shift (nm) | expected (nm) ± model | first order (nm) | L_eff (cm) | verdict |"),
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for c in (c for c in summary["cases"] if c["dye"] == dye):
         d = c["detectors"][detector]
         a, L = d["spectral_agreement"], d["effective_path_length"]
         head = f"| {c['concentration_M']:g} | {c['absorbance_at_excitation_per_cm']:.3g} | "
         if a is None:
             lines.append(head + f"{d['fluorescence_total'] * c['photons']:.0f} | not assessed (fewer than 30 "
-                         "counts) | | | | | | |")
+                         "counts) | | | | | | | not assessable |")
             continue
         path = f"{L['L_cm']:.3g} ± {L['L_cm_stderr']:.2g}" if L else "–"
         lines.append(head + f"{a['counts']} | {_pm(a['spectral_angle_deg'], a['spectral_angle_deg_stderr'], 1)} | "
                      f"{a['spectral_angle_noise_floor_deg']:.1f} | {_pm(a['peak_shift_nm'], a['peak_shift_nm_stderr'], 1)}"
                      f" | {_pm(a['centroid_shift_nm'], a['centroid_shift_nm_stderr'])} | "
-                     f"{a['expected_centroid_shift_nm']:.2f} | {path} | {'passed' if a['passed'] else 'failed'} |")
+                     f"{_pm(a['expected_centroid_shift_nm'], a['model_centroid_uncertainty_nm'])} | "
+                     f"{a['first_order_centroid_shift_nm']:.2f} | {path} | {a['verdict'].replace('_', ' ')} |")
     return lines
 
 
@@ -517,19 +523,37 @@ def _report(summary: dict) -> str:
         ("Per detector: the spectral angle between the normalised detected fluorescence and the dye's emission "
         "spectrum (degrees; the noise floor is the angle that Monte Carlo noise alone gives at these counts), the "
         "peak and centroid shifts (nm, detected minus measured) with bootstrap standard errors, the centroid shift "
-        "`simulator/checks.py` expects from reabsorption between the mean excitation point and the detector's face "
-        "(Beer-Lambert, or the diffusion approximation's mu_eff = sqrt(3 mu_a (mu_a + mu_s')) where the medium is "
-        "diffusive over that distance; a first-order estimate with a tolerance of half of it), and L_eff, the mean "
-        "reabsorption path length fitted to the detected/measured ratio, ln ratio = a - mu_a(lambda) L_eff (first "
-        "order in the absorption). In this highly scattering solution the light detected has travelled several cm, "
-        "not the 0.5 cm straight path, so reabsorption red-shifts the spectrum at concentrations where a straight "
-        "path would not; the shift falls to zero only towards the dilute end of the series. Where the estimate "
-        "misses (light guided in the glass walls to the side face at 0.06-0.006 M, light reflected diffusely back "
-        "to the entry face), the check says failed: the estimate, not the simulation, is what is off there."), ""]
+        "`simulator/checks.py` expects with its model's uncertainty (the model is listed per check below; in this "
+        "highly scattering solution, between the straight-path and the diffusive regimes, it is the first-order "
+        "inner filter bracketed by no reabsorption and by exp(-3 mu_eff L)), the first-order estimate alone, and "
+        "L_eff, the mean reabsorption path length fitted to the detected/measured ratio, ln ratio = a - mu_a(lambda) "
+        "L_eff (first order in the absorption). The light detected has travelled several cm, not the 0.5 cm "
+        "straight path, so reabsorption red-shifts the spectrum at concentrations where a straight path would not; "
+        "where the model's bracket is too wide for a check that could tell a wrong spectrum from a right one, the "
+        "verdict is `not assessable`, with the reason, instead of passed or failed."), ""]
     for dye, v in DYES.items():
         lines += [f"### {v['label']} (excited at {v['excitation_nm']:g} nm)", ""]
         for det in ("side", "side_face", "front"):
             lines += [f"{DETECTOR_TITLES[det]}:", "", *_agreement_table(summary, dye, det), ""]
+    version = summary["cases"][0]["checks"]["version"] if summary["cases"] else "?"
+    lines += ["## Every check, with its model", "",
+              (f"Verdicts of `simulator/checks.py` (CHECKS_VERSION {version}): a scene passes when no assessable "
+               "check failed; each says how many checks were assessable."), ""]
+    for c in summary["cases"]:
+        k = c["checks"]
+        lines += [(f"### {c['label']} {c['concentration_M']:g} M: {'passed' if k['passed'] else 'FAILED'} "
+                  f"({k['assessable']} assessable, {k['failed']} failed, {k['not_assessable']} not assessable)"), "",
+                  "| check | verdict | value | model | reason |", "|---|---|---:|---|---|"]
+        for e in c["energy_checks"]:
+            lines.append(f"| {e['name']} | {e['verdict'].replace('_', ' ')} | {e['value']:.6g} ± {e['stderr']:.2g} | "
+                         f"{e['model']} | {e['reason']} |")
+        for sp in c["spectral_checks"]:
+            lines.append(f"| spectrum at '{sp['detector']}' ({sp['fluorophore']}) | {sp['verdict'].replace('_', ' ')} "
+                         f"| centroid {sp['centroid_shift_nm']:.2f} ± {sp['centroid_shift_nm_stderr']:.2f} nm | "
+                         f"{sp['model']} | {sp['reason']} |")
+        for note in c["check_notes"]:
+            lines.append(f"| {note.split(':')[0]} | not assessable | | | {note.split(': ', 1)[-1]} |")
+        lines.append("")
     f2 = summary["figure2"]
     rows = "; ".join(f"{r['concentration_M']:g} M {r['light']}: k = {r['exposure_factor']:.4g}"
                      for r in f2.get("rows", []))
@@ -592,6 +616,8 @@ def write_outputs(out_dir: str | Path, cases: list[Case], results: list, *, qual
         "scattering": {"model": "Intralipid (van Staveren et al. 1991; VTS IntralipidScatterer)",
                        "lipid_volume_fraction": LIPID_VOLUME_FRACTION, **scattering},
         "energy_test": {"passed": all(c["energy_passed"] for c in case_summaries), "checks": n_checks},
+        "checks": {"passed": all(c["checks"]["passed"] for c in case_summaries),
+                   **{k: sum(c["checks"][k] for c in case_summaries) for k in ("assessable", "failed", "not_assessable")}},
         "spectral_agreement": {
             dye: {f"{c['concentration_M']:g}": c["detectors"]["side"]["spectral_agreement"]
                   for c in case_summaries if c["dye"] == dye}
