@@ -656,7 +656,7 @@ def _cascade_fraction(scene, result, ki: KernelInputs, i: int, mu_f: np.ndarray,
 
 
 def expected_shape(scene, result, ki: KernelInputs, det: int, i: int, *, mu_f: np.ndarray | None = None,
-                   n_directions: int = N_DIRECTIONS, n_depths: int = N_DEPTHS) -> Expectation:
+                   n_directions: int = N_DIRECTIONS, n_depths: int = N_DEPTHS, cache: dict | None = None) -> Expectation:
     """The SPD shape (per bin, unnormalised) that dye ``i``'s fluorescence should have at detector ``det``.
 
     See the module docstring for the models. The alternatives are the same model with what it approximates
@@ -684,7 +684,7 @@ def expected_shape(scene, result, ki: KernelInputs, det: int, i: int, *, mu_f: n
     length = _face_distance(ki, face, excitation)
     if scat_depth <= CLEAR_OPTICAL_DEPTH:
         return _clear_expectation(scene, result, ki, det, i, e, mu_a, mu_f, em, x_idx, x_w, diag, n_directions,
-                                  n_depths)
+                                  n_depths, cache)
     alts = []
     path, trapped = _escape_path(ki, em)
     fc = _cascade_fraction(scene, result, ki, i, mu_f, em, path, trapped)
@@ -726,9 +726,44 @@ def expected_shape(scene, result, ki: KernelInputs, det: int, i: int, *, mu_f: n
     return Expectation(model=model, shape=best.tolist(), alternatives=[(k, a.tolist()) for k, a in alts])
 
 
+def _geometric_parts(ki: KernelInputs, det: int, x_idx: np.ndarray, weights: np.ndarray, mu_a: np.ndarray,
+                     n_directions: int, n_depths: int):
+    """The straight-path transmission spectra of detector ``det`` (sum over rays of weight x exp(-mu_a ell)):
+    direct rays, rays that visited a wall, the face's reflected pass (reflected at the face and at the opposite
+    one: 2 widths more, at the mean reflectance), the wall-visiting rays' total weight (unattenuated), and the
+    whole again on a coarser, rotated quadrature."""
+    nb = mu_a.size
+    direct, guided, reflected, quad = np.zeros(nb), np.zeros(nb), np.zeros(nb), np.zeros(nb)
+    unattenuated = 0.0
+    face = int(ki.det_face[det])
+    a = face >> 1
+    width = float(ki.inner_hi[a] - ki.inner_lo[a]) if np.isfinite(ki.inner_lo[a]) else 0.0
+    dirs = _directions(n_directions)
+    coarse = _directions(n_directions // 2, rotated=True)
+    r_mean = float((1.0 - _stack_t(ki, face, np.abs(dirs[:, a]))).mean())
+    for xi, xw in zip(x_idx, weights):
+        if xw <= 0:
+            continue
+        mu_x = float(ki.mu_t[xi])
+        sites = _excitation_sites(ki, mu_x, n_depths)
+        ell, w, g = _straight_paths(ki, det, sites, dirs)
+        w = w * xw / sites.shape[0]
+        direct += _transmission_spectrum(ell[~g], w[~g], mu_a)
+        guided += _transmission_spectrum(ell[g], w[g], mu_a)
+        unattenuated += float(w[g].sum())
+        if r_mean > 0 and width > 0:
+            extra = float(np.median(2.0 * width / np.maximum(np.abs(dirs[dirs[:, a] * (1 if face & 1 else -1) > 1e-9,
+                                                                               a]), 1e-9)))
+            reflected += r_mean * r_mean * _transmission_spectrum(ell + extra, w, mu_a)
+        sites = _excitation_sites(ki, mu_x, max(n_depths // 2, 4))
+        ell, w, _g = _straight_paths(ki, det, sites, coarse)
+        quad += _transmission_spectrum(ell, w * xw / sites.shape[0], mu_a)
+    return direct, guided, reflected, unattenuated, quad
+
+
 def _clear_expectation(scene, result, ki: KernelInputs, det: int, i: int, e: np.ndarray, mu_a: np.ndarray,
                        mu_f: np.ndarray, em: np.ndarray, x_idx: np.ndarray, x_w: np.ndarray, diag: float,
-                       n_directions: int, n_depths: int) -> Expectation:
+                       n_directions: int, n_depths: int, cache: dict | None) -> Expectation:
     # excitation sites: per source wavelength (at most 5 quantiles of a spectral source), weighted by the share
     # dye i absorbs there
     if x_idx.size > 5:
@@ -738,59 +773,35 @@ def _clear_expectation(scene, result, ki: KernelInputs, det: int, i: int, e: np.
     nb = e.size
     mu_f_x = medium_coefficients(scene, 1.0 / ki.inv_wavelength[x_idx])["mu_a_fluorophores"][i]
 
-    def geometric(n_dirs: int, rotated: bool, depths: int, reflected_pass: bool):
-        total = np.zeros(nb)
-        guided_total = np.zeros(nb)
-        dirs = _directions(n_dirs, rotated)
-        for xi, xw, mfx in zip(x_idx, x_w, mu_f_x):
-            mu_x = float(ki.mu_t[xi])
-            share = mfx / mu_x if mu_x > 0 else 0.0
-            if share <= 0:
-                continue
-            sites = _excitation_sites(ki, mu_x, depths)
-            ell, w, g = _straight_paths(ki, det, sites, dirs)
-            w = w * xw * share / sites.shape[0]
-            total += _transmission_spectrum(ell[~g], w[~g], mu_a)
-            guided_total += _transmission_spectrum(ell[g], w[g], mu_a)
-            if reflected_pass:
-                # the face's own reflection sends light back across the box and (reflected again) to the face
-                a = int(ki.det_face[det]) >> 1
-                width = float(ki.inner_hi[a] - ki.inner_lo[a]) if np.isfinite(ki.inner_lo[a]) else 0.0
-                r = 1.0 - _stack_t(ki, int(ki.det_face[det]), np.abs(dirs[:, a]))
-                extra = 2.0 * width / np.maximum(np.abs(dirs[:, a]), 1e-9)
-                r_mean = float(r.mean())
-                total += r_mean * r_mean * _transmission_spectrum(ell + float(np.median(extra)), w, mu_a)
-        return total, guided_total
-
-    best_t, guided_t = geometric(n_directions, False, n_depths, False)
-    best = e * (best_t + guided_t)
-    if best.sum() <= 0 and (e * guided_t).sum() <= 0:
-        return Expectation(model="straight path", shape=np.zeros(nb).tolist(), alternatives=[],
-                           reason="no straight path reaches this detector from the excitation sites")
-    alts = []
-    q_t, q_g = geometric(n_directions // 2, True, max(n_depths // 2, 4), False)
-    alts.append(("quadrature", e * (q_t + q_g)))  # half the depths and directions, a rotated lattice
-    r_t, r_g = geometric(n_directions, False, n_depths, True)
-    alts.append(("reflected passes", e * (r_t + r_g)))
-    # walls: rays that visited the glass were partly guided there; unattenuated on that part at worst
-    if guided_t.sum() > 0:
-        dirs = _directions(n_directions)
-        g_un = np.zeros(nb)
-        for xi, xw, mfx in zip(x_idx, x_w, mu_f_x):
-            mu_x = float(ki.mu_t[xi])
-            share = mfx / mu_x if mu_x > 0 else 0.0
-            if share <= 0:
-                continue
-            sites = _excitation_sites(ki, mu_x, n_depths)
-            _ell, w, g = _straight_paths(ki, det, sites, dirs)
-            g_un += float((w[g] * xw * share / sites.shape[0]).sum()) * np.ones(nb)
-        alts.append(("light guided by the walls around the liquid", e * (best_t + g_un)))
-    size = np.where(np.isfinite(ki.inner_hi - ki.inner_lo), ki.inner_hi - ki.inner_lo, 0.0)
+    mu_x = ki.mu_t[x_idx]
+    weights = np.where(mu_x > 0, x_w * mu_f_x / np.where(mu_x > 0, mu_x, 1.0), 0.0)
     fc = _cascade_fraction(scene, result, ki, i, mu_f, em, *_escape_path(ki, em))
     if fc > MAX_CASCADE_FRACTION:
-        return Expectation(model="straight path", shape=best.tolist(), alternatives=[],
+        return Expectation(model="straight path", shape=e.tolist(), alternatives=[],
                            reason=f"cascades: up to {fc:.0%} of the dye's emissions are excited by fluorescence, away "
                                   "from the excitation sites on the beam")
+    if weights.sum() <= 0:
+        return Expectation(model="straight path", shape=np.zeros(nb).tolist(), alternatives=[],
+                           reason="the dye absorbs none of the source light: its emission comes from elsewhere")
+    weights = weights / weights.sum()
+    key = (det, tuple(np.round(weights, 12)), n_directions, n_depths)
+    if cache is not None and key in cache:
+        parts = cache[key]
+    else:
+        parts = _geometric_parts(ki, det, x_idx, weights, mu_a, n_directions, n_depths)
+        if cache is not None:
+            cache[key] = parts
+    best_t, guided_t, reflected_t, guided_unattenuated, quadrature_t = parts
+    best = e * (best_t + guided_t)
+    if best.sum() <= 0 and guided_unattenuated <= 0:
+        return Expectation(model="straight path", shape=np.zeros(nb).tolist(), alternatives=[],
+                           reason="no straight path reaches this detector from the excitation sites")
+    alts = [("quadrature", e * quadrature_t),  # half the depths and directions, a rotated lattice
+            ("reflected passes", e * (best_t + guided_t + reflected_t))]
+    # walls: rays that visited the glass were partly guided there; unattenuated on that part at worst
+    if guided_unattenuated > 0:
+        alts.append(("light guided by the walls around the liquid", e * (best_t + guided_unattenuated)))
+    size = np.where(np.isfinite(ki.inner_hi - ki.inner_lo), ki.inner_hi - ki.inner_lo, 0.0)
     if fc > 0:
         alts += [("cascades", _mix(best, e, fc)), ("cascades", _mix(best, e * np.exp(-mu_a * 3.0 * float(size.max())), fc))]
     model = ("straight path: single-event emission from the Beer-Lambert excitation sites on the beam, straight rays "
@@ -827,6 +838,7 @@ def spectral_checks(scene, result, ki: KernelInputs, rng_seed: int) -> tuple[lis
     excitation_index = ki.source_line if ki.source_line >= 0 else int(np.searchsorted(ki.source_cdf, 0.5))
     forward = result.provenance.estimator == "forward"
     emission = emission_distributions(ki)
+    geometry_cache: dict = {}  # straight-path geometry per detector, shared by dyes excited alike
     for k, det in enumerate(scene.face_detectors):
         spd = result.detectors[det.name]
         for i, f in enumerate(fls):
@@ -870,7 +882,7 @@ def spectral_checks(scene, result, ki: KernelInputs, rng_seed: int) -> tuple[lis
             length = _face_distance(ki, scene.face_index(det.face), excitation_index)
             filtered = e * np.exp(-_attenuation(mu_a, mu_s_reduced, length) * length)
             first_order = _centroid(filtered, wl) - _centroid(e, wl) if filtered.sum() > 0 else 0.0
-            x = expected_shape(scene, result, ki, k, i, mu_f=mu_f)
+            x = expected_shape(scene, result, ki, k, i, mu_f=mu_f, cache=geometry_cache)
             best = np.asarray(x.shape)
             usable = best.sum() > 0 and np.all(np.isfinite(best))
             c_e = _centroid(e, wl)
