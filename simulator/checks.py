@@ -173,7 +173,7 @@ def _angle(a: np.ndarray, b: np.ndarray) -> float:
     na, nb = np.linalg.norm(a), np.linalg.norm(b)
     if na == 0 or nb == 0:
         return 90.0
-    return math.degrees(math.acos(min(1.0, max(-1.0, float(a @ b) / (na * nb)))))
+    return math.degrees(math.acos(min(1.0, max(-1.0, float(a @ b) / float(na * nb)))))
 
 
 def _centroid(x: np.ndarray, wl: np.ndarray) -> float:
@@ -824,7 +824,8 @@ def _trapped_fraction(ki: KernelInputs) -> float:
 # ============================================================================================ spectral checks
 def spectral_checks(scene, result, ki: KernelInputs, rng_seed: int) -> tuple[list[SpectralAgreement], list[str]]:
     """Spectral agreement of every detector's fluorescence with each dye's expected SPD."""
-    out, notes = [], []
+    out: list[SpectralAgreement] = []
+    notes: list[str] = []
     fls = scene.medium.fluorophores
     if not fls:
         return out, notes
@@ -889,8 +890,8 @@ def spectral_checks(scene, result, ki: KernelInputs, rng_seed: int) -> tuple[lis
             expected_shift = _centroid(best, wl) - c_e if usable else math.nan
             expected_angle = _angle(best, e) if usable else math.nan
             u_c, u_a, c_why, a_why = (math.inf, math.inf, "", "") if not usable else (0.0, 0.0, "", "")
-            for label, alt in x.alternatives if usable else []:
-                alt = np.asarray(alt)
+            for label, alt_list in x.alternatives if usable else []:
+                alt = np.asarray(alt_list)
                 if alt.sum() <= 0:
                     continue
                 dc, da = abs(_centroid(alt, wl) - c_e - expected_shift), _angle(alt, best)
