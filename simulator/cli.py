@@ -218,14 +218,18 @@ def reproduce(
         summary = mod.reproduce(out, q, estimator=estimator, threads=threads, progress=progress)
     except OSError as exc:
         fail(f"cannot write into {str(out)!r}: {exc.strerror or exc}")
+    k = summary["checks"]
     err.print(f"wrote {out}/figure2.png, figure3.png, summary.json, report.md in {summary['wall_time_s']:.0f} s; "
-              f"energy test {'passed' if summary['energy_test']['passed'] else 'FAILED'}", highlight=False)
+              f"energy test {'passed' if summary['energy_test']['passed'] else 'FAILED'}; checks "
+              f"{'passed' if k['passed'] else 'FAILED'} ({k['assessable']} assessable, {k['failed']} failed, "
+              f"{k['not_assessable']} not assessable)", highlight=False)
     for dye, rows in summary["spectral_agreement"].items():
         a = rows.get(f"{mod.MAIN_CONCENTRATION_M:g}")
         if a is not None:
             err.print(f"  {dye} {mod.MAIN_CONCENTRATION_M:g} M, side: spectral angle {a['spectral_angle_deg']:.1f} deg, "
                       f"centroid shift {a['centroid_shift_nm']:+.1f} +- {a['centroid_shift_nm_stderr']:.1f} nm "
-                      f"(inner-filter estimate {a['expected_centroid_shift_nm']:+.1f} nm)", highlight=False)
+                      f"(expected {a['expected_centroid_shift_nm']:+.1f} +- {a['model_centroid_uncertainty_nm']:.1f} nm: "
+                      f"{a['verdict'].replace('_', ' ')})", highlight=False)
         else:
             err.print(f"  {dye} {mod.MAIN_CONCENTRATION_M:g} M, side: too few fluorescence photons to assess",
                       highlight=False)
