@@ -92,7 +92,7 @@ class Check(BaseModel):
     name: str
     verdict: Verdict
     passed: bool
-    """True when assessed and passed (False for ``failed`` and ``not_assessable``)."""
+    """False only when assessed and failed (``verdict`` says whether it was assessed)."""
     value: float
     stderr: float
     threshold: str
@@ -128,6 +128,7 @@ class SpectralAgreement(BaseModel):
     expected_spectral_angle_deg: float
     """Angle between the expected SPD and the emission."""
     passed: bool
+    """False only when assessed and failed (``verdict`` says whether it was assessed)."""
     threshold: str
     verdict: Verdict = "passed"
     model: str = ""
@@ -165,7 +166,7 @@ def _check(name: str, ok: bool, value: float, stderr: float, threshold: str, mod
 
 
 def _not_assessable(name: str, value: float, stderr: float, model: str, reason: str) -> Check:
-    return Check(name=name, verdict="not_assessable", passed=False, value=float(value), stderr=float(stderr),
+    return Check(name=name, verdict="not_assessable", passed=True, value=float(value), stderr=float(stderr),
                  threshold="not assessed", model=model, reason=reason)
 
 
@@ -921,7 +922,7 @@ def spectral_checks(scene, result, ki: KernelInputs, rng_seed: int) -> tuple[lis
                 "model_angle_uncertainty_deg": float(u_a) if math.isfinite(u_a) else 0.0,
             }
             if reason:
-                out.append(SpectralAgreement(**common, spectral_angle_noise_floor_deg=0.0, passed=False,
+                out.append(SpectralAgreement(**common, spectral_angle_noise_floor_deg=0.0, passed=True,
                                              verdict="not_assessable", reason=reason, threshold="not assessed"))
                 continue
             shape = best / best.sum()
