@@ -360,12 +360,12 @@ def test_inner_filter_red_shift():
     r = simulate(scene)
     s = _entry(r.checks, "side")
     print(f"\ninner filter: counts {s.counts}, measured centroid shift {s.centroid_shift_nm:.2f} +- "
-          f"{s.centroid_shift_nm_stderr:.2f} nm, expected {s.expected_centroid_shift_nm:.2f} nm, ratio "
-          f"{s.centroid_shift_nm / s.expected_centroid_shift_nm:.3f}; peak shift {s.peak_shift_nm:g} +- "
+          f"{s.centroid_shift_nm_stderr:.2f} nm, first-order estimate {s.first_order_centroid_shift_nm:.2f} nm, ratio "
+          f"{s.centroid_shift_nm / s.first_order_centroid_shift_nm:.3f}; peak shift {s.peak_shift_nm:g} +- "
           f"{s.peak_shift_nm_stderr:.2f} nm")
     assert s.centroid_shift_nm > 4 * s.centroid_shift_nm_stderr  # red shift, significant
     assert s.peak_shift_nm > 4 * s.peak_shift_nm_stderr
-    assert s.expected_centroid_shift_nm > 0
+    assert s.first_order_centroid_shift_nm > 0
     # independent first-order estimate: L = 0.5 cm (beam axis at y = 0, face at y = 0.5)
     lam = scene.spectral_grid.centres_nm
     e = np.diff(np.concatenate(([0.0], lower_scene(scene).emission_cdf[0])))
