@@ -21,6 +21,7 @@ from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import StreamingResponse
 
 from simulator.api import package_version
+from simulator.checks import CHECKS_VERSION
 
 from ..deps import JsonBody, RepoDep, SettingsDep, StateDep, StoreDep
 from ..errors import Busy, Conflict, NotFound, ServiceError
@@ -68,8 +69,10 @@ def _row(store: JobStore, job_id: str) -> JobRow:
 
 @functools.cache
 def code_version() -> str:
-    """The installed fluorosim version (cached: reading package metadata costs milliseconds)."""
-    return package_version()
+    """The installed fluorosim version and the checks' rules version (cached: reading package metadata costs
+    milliseconds). Part of the cache key: a result checked by older rules (simulator.checks.CHECKS_VERSION) is
+    not served as current."""
+    return f"{package_version()}+checks{CHECKS_VERSION}"
 
 
 def _submit(sub: Submission, state: ServiceState, store: JobStore, response: Response) -> JobPublic:
