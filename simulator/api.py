@@ -17,6 +17,7 @@ from .checks import run_checks
 from .estimators.elastic import WeightedTally, run_elastic
 from .estimators.forward import Progress, run_forward
 from .estimators.path_fluorescence import run_path_fluorescence
+from .instrument import crop_path_estimates, crop_tally, recorded_spectra, run_scene
 from .lower import lower_scene
 from .result import (
     Provenance,
@@ -122,14 +123,14 @@ def _stopping(rule, record: dict, elapsed_s: float) -> Stopping:
 
 
 def _simulate_path(scene: Scene, ki, n_threads: int, progress: Progress | None, t0: float,
-                   runner: Runner, runner_name: str) -> SimulationResult:
+                   runner: Runner, runner_name: str, user_scene: Scene, own_bins) -> SimulationResult:
     rule = rule_for(scene)
     tally = run_path_fluorescence(scene, ki, photons=rule.cap, seed=scene.seed,
                                   chunk_photons=scene.chunk_photons, threads=n_threads, progress=progress,
                                   rule=rule, runner=runner)
     mean, var, total_var = tally.mean_and_variance()
     paths = tally.adjoint_paths * ki.det_face.shape[0] + tally.light_paths
-    return SimulationResult(
+    result = SimulationResult(
         ledger={}, ledger_stderr={}, energy_ledger={}, energy_ledger_stderr={},
         detectors=path_detector_spectra(mean, var, total_var, [d.name for d in scene.face_detectors],
                                         scene.spectral_grid.centres_nm, scene.spectral_grid.step_nm),
@@ -142,6 +143,14 @@ def _simulate_path(scene: Scene, ki, n_threads: int, progress: Progress | None, 
         elapsed_s=time.perf_counter() - t0,
         stopping=_stopping(rule, tally.stopping, time.perf_counter() - t0),
     )
+    result.checks = run_checks(scene, result, ki)
+    if own_bins is not None:
+        grid = user_scene.spectral_grid
+        mean, var = crop_path_estimates(mean, var, own_bins)
+        result.detectors = path_detector_spectra(mean, var, total_var, [d.name for d in scene.face_detectors],
+                                                 grid.centres_nm, grid.step_nm)
+    recorded_spectra(user_scene, result.detectors)
+    return result
 
 
 def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, seed: int | None = None,
@@ -177,9 +186,10 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
     if updates:
         scene = Scene.model_validate({**scene.model_dump(exclude_unset=True), **updates})
     t0 = time.perf_counter()
+    user_scene = scene  # what was asked for: its hash, its grid, its bandpasses and responsivities
+    scene, own_bins = run_scene(scene)  # the scene itself unless the source lies outside its grid or is a band
     ki = lower_scene(scene)
     plan, changes = plan_scene(scene, ki)
-    user_scene = scene
     if changes:
         scene = Scene.model_validate({**scene.model_dump(exclude_unset=True), **changes})
         ki = lower_scene(scene)
@@ -192,10 +202,9 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
         if not isinstance(run_on, LocalRunner):
             n_threads = run_on.threads  # batches are sized by the threads of the whole cluster
         if scene.estimator == "path_fluorescence":
-            result = _simulate_path(scene, ki, n_threads, progress, t0, run_on, runner_name)
+            result = _simulate_path(scene, ki, n_threads, progress, t0, run_on, runner_name, user_scene, own_bins)
             result.provenance.scene_sha256 = scene_sha256(user_scene)
             result.plan = plan
-            result.checks = run_checks(scene, result, ki)
             return result
         rule = rule_for(scene)
         run = run_elastic if plan.kernel == "weighted_elastic" else run_forward
@@ -235,7 +244,21 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
     if isinstance(tally, Tally):
         result.cameras = camera_results(scene, ki, tally)
     result.checks = run_checks(scene, result, ki)
+    _instrument_output(result, tally, user_scene, own_bins, names, fluorophores)
     return result
+
+
+def _instrument_output(result: SimulationResult, tally, user_scene: Scene, own_bins, names, fluorophores) -> None:
+    """Detector spectra on the scene's own grid (the checks above saw the run grid: simulator/instrument.py) and
+    what the instrument records through its bandpasses and responsivities."""
+    grid = user_scene.spectral_grid
+    if own_bins is not None:
+        own = crop_tally(tally, own_bins)
+        if isinstance(tally, WeightedTally):
+            result.detectors = own.detector_spectra(names, grid.centres_nm, grid.step_nm, fluorophores)
+        else:
+            result.detectors = detector_spectra(own, names, grid.centres_nm, grid.step_nm, fluorophores)
+    recorded_spectra(user_scene, result.detectors)
 
 
 def warmup() -> float:

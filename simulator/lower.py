@@ -122,6 +122,10 @@ def kernel_wavelengths(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
     centres = grid.centres_nm
     out_bin = np.arange(grid.n_bins, dtype=np.int64)
     line = -1
+    if scene.source.bandpass_nm is not None or (scene.source.wavelength_nm is not None
+                                                and grid.bin_of(scene.source.wavelength_nm) is None):
+        raise ValueError("lower_scene: a source band, or a line outside spectral_grid, is lowered from "
+                         "simulator.instrument.run_scene(scene), which carries it on a widened grid")
     if scene.source.wavelength_nm is not None:
         line = grid.n_bins
         centres = np.append(centres, scene.source.wavelength_nm)

@@ -42,6 +42,12 @@ def _grid_points(data: dict) -> np.ndarray | None:
     src = data.get("source")
     if isinstance(src, dict) and isinstance(src.get("wavelength_nm"), (int, float)):
         points.append(float(src["wavelength_nm"]))
+        band = src.get("bandpass_nm")
+        if isinstance(band, (int, float)) and band > 0:
+            # the band's support widened by half a step: the bin centres the run grid carries it on
+            # (simulator/instrument.py)
+            reach = float(band) + 0.5 * grid.step_nm
+            points.extend((float(src["wavelength_nm"]) - reach, float(src["wavelength_nm"]) + reach))
     return np.unique(np.asarray(points, dtype=float))
 
 

@@ -15,7 +15,7 @@ import json
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 
 from .camera import CameraResult
 from .checks import Checks
@@ -46,6 +46,11 @@ class DetectorSpectrum(BaseModel):
     fluorescence_total_stderr: float
     fluorescence_by_fluorophore: dict[str, list[float]] = {}
     """Detected fluorescence per nm by the fluorophore that emitted it last (photons/nm per launched photon)."""
+    recorded_photons_per_nm: list[float] | None = Field(None, exclude_if=lambda v: v is None)
+    """What the instrument records at each monochromator setting (bin centre): the spectrum through the detector's
+    emission slit function and responsivity (simulator/instrument.py); only for detectors with a bandpass or a
+    responsivity (left out of the JSON otherwise)."""
+    recorded_photons_per_nm_stderr: list[float] | None = Field(None, exclude_if=lambda v: v is None)
 
 
 class FluorophoreTally(BaseModel):

@@ -43,6 +43,12 @@ OUTSIDE_GRID_TOLERANCE = 1e-6
 """Largest fraction of a source or emission spectrum's area that may fall outside the spectral grid."""
 
 
+def _is_none(value: Any) -> bool:
+    """``exclude_if`` of the instrument-model fields: left out of dumps when absent, so the scenes that do not use
+    them keep their JSON and ``scene_sha256``."""
+    return value is None
+
+
 class StrictModel(BaseModel):
     """Base model: unknown keys, NaN and infinity are errors."""
 
@@ -307,11 +313,20 @@ class Source(StrictModel):
     position_cm: FacePoint | None = None
     direction: Vector3 | None = None
     face: str | None = None
+    bandpass_nm: Annotated[float, Field(gt=0.0, le=1e4)] | None = Field(None, exclude_if=_is_none)
+    """Excitation monochromator: a triangular band of this FWHM (nm) centred on ``wavelength_nm`` instead of a
+    line (:mod:`simulator.instrument`). Left out of dumps when absent."""
 
     @model_validator(mode="after")
     def _one_spectrum(self):
         if (self.wavelength_nm is None) == (self.spectrum is None):
             raise ValueError("give exactly one of 'wavelength_nm' (a line) or 'spectrum'")
+        if self.bandpass_nm is not None and self.wavelength_nm is None:
+            raise ValueError("source.bandpass_nm: needs 'wavelength_nm' (the band's centre); a 'spectrum' has its "
+                             "own shape")
+        if self.bandpass_nm is not None and self.wavelength_nm - self.bandpass_nm < WAVELENGTH_RANGE_NM[0]:
+            raise ValueError(f"source.bandpass_nm {self.bandpass_nm:g}: the band reaches "
+                             f"{self.wavelength_nm - self.bandpass_nm:g} nm, below {WAVELENGTH_RANGE_NM[0]:g} nm")
         if self.kind == "beam" and self.radius_cm is None:
             raise ValueError("a 'beam' source needs 'radius_cm' (> 0); use kind 'pencil' for a zero-width beam")
         if self.kind == "pencil" and self.radius_cm is not None:
@@ -322,6 +337,33 @@ class Source(StrictModel):
                 raise ValueError("'direction' must be a non-zero vector")
             self.direction = tuple(c / norm for c in self.direction)
         return self
+
+
+class ResponsivitySpectrum(_Tabulated):
+    """Relative spectral responsivity of a detector (any scale; linear interpolation; must cover the grid)."""
+
+    values: Annotated[list[Annotated[float, Field(ge=0.0, le=1e300)]], Field(max_length=MAX_SPECTRUM_POINTS)]
+    record: Annotated[str, Field(min_length=1, max_length=100)] | None = Field(None, exclude_if=_is_none)
+    """The spectra-database record it was resolved from (``responsivity: ID``), if any."""
+
+    @model_validator(mode="after")
+    def _positive(self):
+        if not any(v > 0 for v in self.values):
+            raise ValueError("'values' must have at least one positive value")
+        return self
+
+
+class View(StrictModel):
+    """The field window of a detector's collection optics (right-angle or front-face viewing).
+
+    A photon leaving the detector's face is recorded when its ray, traced back through the wall into the liquid
+    (Snell's law at both interfaces), crosses the plane through ``centre_cm`` parallel to the face inside the
+    rectangle ``window_cm`` (its sides along the face's two in-plane axes, in x, y, z order). ``centre_cm``
+    defaults to the centre of the liquid.
+    """
+
+    window_cm: tuple[Annotated[float, Field(gt=0.0, le=1e3)], Annotated[float, Field(gt=0.0, le=1e3)]]
+    centre_cm: Vector3 | None = Field(None, exclude_if=_is_none)
 
 
 class Detector(StrictModel):
@@ -335,6 +377,15 @@ class Detector(StrictModel):
     aperture_radius_cm: Annotated[float, Field(gt=0.0, le=1e6)] | None = None
     acceptance_half_angle_deg: Annotated[float, Field(gt=0.0, le=90.0)] = 90.0
     centre_cm: FacePoint | None = None
+    # ---- instrument model (simulator/instrument.py, docs/instrument.md); absent from dumps when not given
+    bandpass_nm: Annotated[float, Field(gt=0.0, le=1e5)] | None = Field(None, exclude_if=_is_none)
+    """Emission monochromator: FWHM (nm) of its triangular slit function; adds ``recorded_photons_per_nm``."""
+    responsivity: Annotated[str, Field(min_length=1, max_length=100)] | ResponsivitySpectrum | None = Field(
+        None, exclude_if=_is_none)
+    """Relative spectral responsivity of the detector (a spectrum, or the id of a spectra-database record with an
+    emission correction curve, resolved to a spectrum before validation); adds ``recorded_photons_per_nm``."""
+    view: View | None = Field(None, exclude_if=_is_none)
+    """Viewing optics: only light whose ray, traced back into the liquid, crosses this field window is recorded."""
 
 
 MAX_CAMERA_PIXELS_PER_SIDE = 1024
@@ -569,7 +620,62 @@ class Scene(StrictModel):
         self._check_estimator()
         self._check_stopping()
         self._check_cameras()
+        self._check_instrument()
         return self
+
+    def _check_instrument(self) -> None:
+        """Monochromator bandpasses, responsivities and viewing windows (simulator/instrument.py)."""
+        grid = self.spectral_grid
+        width = grid.edges_nm[-1] - grid.edges_nm[0]
+        src = self.source
+        if src.wavelength_nm is not None and grid.bin_of(src.wavelength_nm) is None and self.cameras:
+            raise ValueError(f"source.wavelength_nm {src.wavelength_nm:g} is outside spectral_grid "
+                             f"({grid.edges_nm[0]:g}-{grid.edges_nm[-1]:g} nm): cameras need the source line inside "
+                             "the grid")
+        if src.bandpass_nm is not None and self.cameras:
+            raise ValueError("source.bandpass_nm: not supported with cameras (give a source 'spectrum' instead)")
+        for i, det in enumerate(self.detectors):
+            if det.kind != "face":
+                continue
+            where = f"detectors.{i}"
+            if det.bandpass_nm is not None:
+                if det.bandpass_nm < grid.step_nm * (1 - 1e-9):
+                    raise ValueError(f"{where}.bandpass_nm {det.bandpass_nm:g}: narrower than spectral_grid.step_nm "
+                                     f"({grid.step_nm:g} nm), which cannot resolve it; use a finer grid")
+                if det.bandpass_nm > width:
+                    raise ValueError(f"{where}.bandpass_nm {det.bandpass_nm:g}: wider than spectral_grid "
+                                     f"({grid.edges_nm[0]:g}-{grid.edges_nm[-1]:g} nm, {width:g} nm wide)")
+            r = det.responsivity
+            if isinstance(r, str):
+                raise ValueError(f"{where}.responsivity: '{r}' was not resolved from the spectra database")
+            if r is not None and not r.covers(float(grid.centres_nm[0]), float(grid.centres_nm[-1])):
+                raise ValueError(f"{where}.responsivity: the spectrum covers {r.wavelength_nm[0]:g}-"
+                                 f"{r.wavelength_nm[-1]:g} nm but spectral_grid has bins at "
+                                 f"{grid.centres_nm[0]:g}-{grid.centres_nm[-1]:g} nm")
+            if det.view is not None:
+                self._check_view(det, where)
+
+    def _check_view(self, det: Detector, where: str) -> None:
+        g = self.geometry
+        if g.kind != "cuvette":
+            raise ValueError(f"{where}.view: viewing windows are modelled in a cuvette only (the scene is a slab)")
+        if self.estimator == "path_fluorescence":
+            raise ValueError(f"{where}.view: not supported by estimator 'path_fluorescence'; use 'forward'")
+        axis, _, _ = self.face_plane(det.face)
+        half = 0.5 * np.asarray(g.inner_size_cm, dtype=float)
+        centre = np.zeros(3) if det.view.centre_cm is None else np.asarray(det.view.centre_cm, dtype=float)
+        if np.any(np.abs(centre) > half * (1 + 1e-12)):
+            raise ValueError(f"{where}.view.centre_cm {centre.tolist()}: outside the liquid (|x|, |y|, |z| must be "
+                             f"<= {half.tolist()} cm)")
+        others = [a for a in range(3) if a != axis]
+        for j, a in enumerate(others):
+            lo = centre[a] - 0.5 * det.view.window_cm[j]
+            hi = centre[a] + 0.5 * det.view.window_cm[j]
+            if lo < -half[a] * (1 + 1e-12) or hi > half[a] * (1 + 1e-12):
+                raise ValueError(
+                    f"{where}.view.window_cm: side {j} ({det.view.window_cm[j]:g} cm along {'xyz'[a]}, about "
+                    f"{centre[a]:g}) reaches {lo:g}..{hi:g} cm, outside the cuvette's liquid "
+                    f"(|{'xyz'[a]}| <= {half[a]:g} cm)")
 
     def _check_stopping(self) -> None:
         if self.quality is not None and self.target_relative_error is not None:
@@ -778,6 +884,10 @@ class Scene(StrictModel):
         extra = []
         if self.source.wavelength_nm is not None:
             extra.append(self.source.wavelength_nm)
+            if self.source.bandpass_nm is not None:
+                # the band's bin centres on the run grid (simulator/instrument.py) lie within half a step of it
+                reach = self.source.bandpass_nm + 0.5 * grid.step_nm
+                extra.extend((self.source.wavelength_nm - reach, self.source.wavelength_nm + reach))
         else:
             mass, _ = integrate_bins(self.source.spectrum.wavelength_nm, self.source.spectrum.values, grid.edges_nm)
             used |= mass > 0
@@ -793,11 +903,9 @@ class Scene(StrictModel):
         lo_edge, hi_edge = grid.edges_nm[0], grid.edges_nm[-1]
         src = self.source
         if src.wavelength_nm is not None:
-            if grid.bin_of(src.wavelength_nm) is None:
-                raise ValueError(
-                    f"source.wavelength_nm {src.wavelength_nm:g} is outside spectral_grid "
-                    f"({lo_edge:g}-{hi_edge:g} nm)"
-                )
+            # a line (or band) outside the grid is valid: the grid is what detectors record (simulator/instrument.py
+            # carries the light on a grid widened to the band, and records only the scene's own bins)
+            pass
         else:
             self._check_inside_grid(src.spectrum.wavelength_nm, src.spectrum.values, "source.spectrum")
         if self.max_fluorescence_events != 0:

@@ -1,0 +1,163 @@
+"""What a spectrofluorometer records: the instrument model around the transport kernels (docs/instrument.md).
+
+Three parts, each opt-in (a scene that uses none of them runs exactly as before, bit for bit):
+
+* **Emission windows without the excitation line.** ``spectral_grid`` is what the detectors record. A source line
+  or band outside it is carried on a *run grid*: the scene's grid widened, on the same lattice of bin centres, until
+  it holds the source (:func:`run_scene`). The kernels, the planner and the energy checks see the run grid, so the
+  light outside the scene's grid is in the ledgers and the energy checks; the detector spectra are then cut back to
+  the scene's bins (:func:`crop_tally`).
+* **Excitation monochromator.** ``source.bandpass_nm`` is a triangular band of that FWHM about
+  ``source.wavelength_nm`` (photon flux ``S(lambda) = max(0, 1 - |lambda - lambda_0| / B) / B``); the run scene
+  carries it as a source spectrum, which the kernels sample over the run grid's bins (coefficients at bin centres).
+* **Emission monochromator and detector responsivity.** ``detectors[].bandpass_nm`` (triangular slit function of
+  FWHM ``B_m``) and ``detectors[].responsivity`` ``R(lambda)`` turn the detector's spectrum ``Phi`` (photons/nm per
+  launched photon, at the grid's resolution) into what the instrument records at each monochromator setting
+  ``lambda_j`` (a grid bin centre):
+
+  ``recorded(lambda_j) = sum_i T(lambda_j - lambda_i) R(lambda_i) Phi_i dlambda``,
+  ``T(x) = max(0, 1 - |x| / B_m) / B_m``,
+
+  the slit function weighting the light of true wavelength ``lambda_i`` that the detector then sees with its
+  responsivity at ``lambda_i``. Without a bandpass ``T`` is the identity (``recorded = R Phi``); without a
+  responsivity ``R = 1``. Bins are independent to first order (multinomial covariances are ``-p_i p_j``, negative
+  and of order 1/N relative), so the standard error is ``sqrt(sum_i W_ji^2 se_i^2)`` (slightly conservative).
+  Light outside the grid cannot reach a setting near the grid's edge in this sum: within ``B_m`` of an edge the
+  recorded value misses what lies beyond it.
+
+References
+----------
+Lakowicz, Principles of Fluorescence Spectroscopy, 3rd ed., Springer (2006), ch. 2 (monochromator bandpass and slit
+function, detector spectral response and correction curves).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any
+
+import numpy as np
+
+from .scene import Detector, Scene
+
+ALIGN_TOLERANCE = 1e-9
+
+
+def band_support_nm(scene: Scene) -> tuple[float, float] | None:
+    """Lowest and highest wavelength (nm) the source emits at for a line or band source; None for a spectrum."""
+    src = scene.source
+    if src.wavelength_nm is None:
+        return None
+    half = src.bandpass_nm or 0.0
+    return src.wavelength_nm - half, src.wavelength_nm + half
+
+
+def run_scene(scene: Scene) -> tuple[Scene, slice | None]:
+    """The scene the kernels run, and the run-grid bins that are the scene's own (None: the scene itself).
+
+    A scene with neither a source band nor a line outside its grid is returned unchanged (the same object).
+    Otherwise the grid is widened by whole steps until it holds the source's support, the band becomes a source
+    ``spectrum`` (the triangle through ``lambda_0 - B``, ``lambda_0``, ``lambda_0 + B``), and the detectors lose
+    their bandpass and responsivity (post-processing on the scene's grid, :func:`recorded_spectra`).
+    """
+    support = band_support_nm(scene)
+    grid = scene.spectral_grid
+    if support is None or (scene.source.bandpass_nm is None and grid.bin_of(scene.source.wavelength_nm) is not None):
+        return scene, None
+    lo, hi = support
+    step = grid.step_nm
+    lo_edge, hi_edge = grid.edges_nm[0], grid.edges_nm[-1]
+    below = max(0, math.ceil((lo_edge - lo) / step - ALIGN_TOLERANCE))
+    above = max(0, math.ceil((hi - hi_edge) / step - ALIGN_TOLERANCE))
+    if scene.source.bandpass_nm is None:
+        # the line must fall inside a bin, not on the outer edge
+        below += int(lo_edge - below * step == lo)
+    data = scene.model_dump(exclude_unset=True)
+    data["spectral_grid"] = {"start_nm": grid.start_nm - below * step, "stop_nm": grid.stop_nm + above * step,
+                             "step_nm": step}
+    src = dict(data["source"])
+    if scene.source.bandpass_nm is not None:
+        w0, b = scene.source.wavelength_nm, scene.source.bandpass_nm
+        src.pop("wavelength_nm")
+        src.pop("bandpass_nm")
+        src["spectrum"] = {"wavelength_nm": [w0 - b, w0, w0 + b], "values": [0.0, 1.0, 0.0]}
+    data["source"] = src
+    dets = []
+    for d in data.get("detectors", []):
+        d = dict(d)
+        d.pop("bandpass_nm", None)
+        d.pop("responsivity", None)
+        dets.append(d)
+    if dets:
+        data["detectors"] = dets
+    run = Scene.model_validate(data)
+    return run, slice(below, below + grid.n_bins)
+
+
+def crop_tally(tally: Any, bins: slice | None) -> Any:
+    """A shallow copy of a forward or weighted tally whose detector tallies hold only ``bins`` (the scene's own
+    bins of the run grid); ``tally`` itself when ``bins`` is None."""
+    if bins is None:
+        return tally
+    out = copy.copy(tally)
+    for name in ("det_count", "det_fluor", "det_w", "det_w2"):
+        a = getattr(tally, name, None)
+        if a is not None:
+            setattr(out, name, np.ascontiguousarray(a[..., bins]))
+    out.n_bins = bins.stop - bins.start
+    return out
+
+
+def crop_path_estimates(mean: np.ndarray, var: np.ndarray, bins: slice | None) -> tuple[np.ndarray, np.ndarray]:
+    """The path estimator's per-bin mean and variance on the scene's own bins (its band total is unchanged: it
+    estimates fluorescence, which the scene's grid holds entirely)."""
+    if bins is None:
+        return mean, var
+    return mean[:, bins], var[:, bins]
+
+
+def slit_matrix(centres_nm: np.ndarray, fwhm_nm: float) -> np.ndarray:
+    """Weights ``T(lambda_j - lambda_i) dlambda`` of the triangular slit function of FWHM ``fwhm_nm``.
+
+    Row j is the monochromator set to bin centre j, column i the light in bin i. For a FWHM that is a whole
+    number of grid steps each column sums to 1 exactly (the sampled triangle's trapezoid rule is exact)."""
+    c = np.asarray(centres_nm, dtype=float)
+    step = c[1] - c[0] if c.size > 1 else 1.0
+    x = np.abs(c[:, None] - c[None, :]) / fwhm_nm
+    return np.maximum(1.0 - x, 0.0) * (step / fwhm_nm)
+
+
+def responsivity_at(det: Detector, centres_nm: np.ndarray) -> np.ndarray:
+    """The detector's relative responsivity at ``centres_nm`` (1 where it has none)."""
+    if det.responsivity is None:
+        return np.ones(np.asarray(centres_nm).size)
+    return det.responsivity.at(np.asarray(centres_nm, dtype=float))
+
+
+def recording_matrix(det: Detector, centres_nm: np.ndarray) -> np.ndarray | None:
+    """``W[j, i] = T(lambda_j - lambda_i) dlambda R(lambda_i)`` (module docstring); None when the detector has
+    neither a bandpass nor a responsivity."""
+    if det.bandpass_nm is None and det.responsivity is None:
+        return None
+    r = responsivity_at(det, centres_nm)
+    if det.bandpass_nm is None or np.asarray(centres_nm).size < 2:
+        return np.diag(r)
+    return slit_matrix(centres_nm, det.bandpass_nm) * r[None, :]
+
+
+def recorded_spectra(scene: Scene, spectra: dict) -> dict:
+    """Add ``recorded_photons_per_nm`` (and its standard error) to the detector spectra whose detector has a
+    bandpass or a responsivity (in place; returns ``spectra``)."""
+    for det in scene.face_detectors:
+        spd = spectra.get(det.name)
+        if spd is None:
+            continue
+        w = recording_matrix(det, np.asarray(spd.wavelength_nm))
+        if w is None:
+            continue
+        phi = np.asarray(spd.photons_per_nm)
+        se = np.asarray(spd.photons_per_nm_stderr)
+        spd.recorded_photons_per_nm = (w @ phi).tolist()
+        spd.recorded_photons_per_nm_stderr = np.sqrt((w * w) @ (se * se)).tolist()
+    return spectra
