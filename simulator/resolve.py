@@ -19,8 +19,25 @@ import numpy as np
 SPECTRUM_KEYS = ("extinction", "emission")
 
 
+UV_EXTENSIONS = {"water": ("pope_fry_1997", "segelstein_1981")}
+"""Solvent id -> (default absorption variant, variant that extends it below its first wavelength). When a scene
+names the solvent without a variant and reaches below the default's range, the absorption is the extension below
+that range and the default within it (``"<default>+<extension>"``); scenes within the default's range resolve as
+before, bit for bit."""
+
+
+def _responsivity_ids(data: dict) -> list[tuple[int, str]]:
+    dets = data.get("detectors")
+    if not isinstance(dets, list):
+        return []
+    return [(i, d["responsivity"]) for i, d in enumerate(dets)
+            if isinstance(d, dict) and isinstance(d.get("responsivity"), str)]
+
+
 def has_references(data: dict) -> bool:
-    """Whether a raw scene dict names a dye or a solvent that still has to be looked up."""
+    """Whether a raw scene dict names a dye, a solvent or a detector responsivity that still has to be looked up."""
+    if _responsivity_ids(data):
+        return True
     medium = data.get("medium")
     if not isinstance(medium, dict):
         return False
@@ -98,7 +115,11 @@ def resolve_references(data: dict, repository=None) -> dict:
     data = copy.deepcopy(data)
     repo = repository or SpectraRepository()
     used = list(data.get("records_used") or [])
-    medium = data["medium"]
+    _resolve_responsivities(data, repo, used)
+    medium = data.get("medium")
+    if not isinstance(medium, dict):
+        data["records_used"] = used
+        return data
 
     def spectrum(record_id, role, variant, version, field):
         try:
@@ -157,10 +178,10 @@ def resolve_references(data: dict, repository=None) -> dict:
         if rec.kind != "solvent":
             raise ValueError(f"medium.solvent: '{solvent}' is a {rec.kind}, not a solvent")
         medium["solvent_version"] = rec.version
-        ab = spectrum(rec.id, "absorption", medium.get("solvent_absorption_variant"), rec.version,
-                      "medium.solvent_absorption_per_cm")
-        medium["solvent_absorption_variant"] = ab.variant
-        ab_points, mu = _on_grid(ab.wavelength_nm, ab.values, points, resample)
+        ab_w, ab_v, ab_variant = _solvent_absorption(repo, rec, medium.get("solvent_absorption_variant"), points,
+                                                     used)
+        medium["solvent_absorption_variant"] = ab_variant
+        ab_points, mu = _on_grid(ab_w, ab_v, points, resample)
         medium["solvent_absorption_per_cm"] = {"wavelength_nm": ab_points.tolist(), "values": mu.tolist()}
         geometry = data.get("geometry")
         if isinstance(geometry, dict) and geometry.get("n_medium") is None:
@@ -174,3 +195,69 @@ def resolve_references(data: dict, repository=None) -> dict:
             used[-1]["at_nm"] = at
     data["records_used"] = used
     return data
+
+
+def _record_entry(field: str, record_id: str, version, role: str, s) -> dict:
+    return {"field": field, "id": record_id, "version": version, "role": role, "variant": s.variant,
+            "range_nm": list(s.range_nm), "units": s.units, "license": s.license}
+
+
+def _solvent_absorption(repo, rec, variant: str | None, points: np.ndarray, used: list) -> tuple:
+    """The solvent's absorption (wavelengths, values, variant name) and its ``records_used`` entry.
+
+    The named variant, or the default; or, where :data:`UV_EXTENSIONS` has an extension for the solvent and the
+    scene reaches below the default's first wavelength (or the scene names ``"<default>+<extension>"``), the
+    extension's points below that wavelength followed by the default's (Segelstein 1981 below Pope & Fry 1997's
+    380 nm for water): the default's values, and so the results at its wavelengths, are unchanged.
+    """
+    from spectra_db import SpectraError
+
+    field = "medium.solvent_absorption_per_cm"
+    ext = UV_EXTENSIONS.get(rec.id)
+    composite = f"{ext[0]}+{ext[1]}" if ext else None
+    try:
+        if composite is not None and variant in (None, composite):
+            base = repo.spectrum(rec.id, "absorption", variant=ext[0] if variant else None, version=rec.version)
+            if variant == composite or (base.variant == ext[0] and points[0] < base.range_nm[0] - 1e-9):
+                low = repo.spectrum(rec.id, "absorption", variant=ext[1], version=rec.version)
+                lw, lv = np.asarray(low.wavelength_nm), np.asarray(low.values)
+                keep = lw < base.wavelength_nm[0] - 1e-9
+                w = np.concatenate((lw[keep], base.wavelength_nm))
+                v = np.concatenate((lv[keep], base.values))
+                entry = _record_entry(field, rec.id, rec.version, "absorption", base)
+                entry.update(variant=composite, range_nm=[float(w[0]), float(w[-1])],
+                             license=f"{low.variant}: {low.license}; {base.variant}: {base.license}",
+                             parts=[{"variant": low.variant, "range_nm": [float(lw[keep][0]), float(lw[keep][-1])]},
+                                    {"variant": base.variant, "range_nm": list(base.range_nm)}])
+                used.append(entry)
+                return w, v, composite
+            s = base
+        else:
+            s = repo.spectrum(rec.id, "absorption", variant=variant, version=rec.version)
+    except SpectraError as exc:
+        raise ValueError(f"{field}: {exc}") from None
+    used.append(_record_entry(field, rec.id, rec.version, "absorption", s))
+    return s.wavelength_nm, s.values, s.variant
+
+
+def _resolve_responsivities(data: dict, repo, used: list) -> None:
+    """``detectors[].responsivity: ID`` -> the record's relative responsivity: the inverse of its emission
+    correction curve (a raw spectrum times the correction is the corrected one, so the detector's response is its
+    inverse), inline, with its ``records_used`` entry."""
+    from spectra_db import SpectraError
+
+    for i, rid in _responsivity_ids(data):
+        field = f"detectors.{i}.responsivity"
+        try:
+            rec = repo.get(rid)
+            s = repo.spectrum(rec.id, "emission_correction", version=rec.version)
+        except SpectraError as exc:
+            raise ValueError(f"{field}: {exc}") from None
+        c = np.asarray(s.values, dtype=float)
+        if not np.all(c > 0):
+            raise ValueError(f"{field}: '{rid}' has a non-positive emission correction factor; it cannot be inverted")
+        data["detectors"][i]["responsivity"] = {"wavelength_nm": list(map(float, s.wavelength_nm)),
+                                               "values": (1.0 / c).tolist(), "record": rec.id}
+        entry = _record_entry(field, rec.id, rec.version, "emission_correction", s)
+        entry["transformation"] = "responsivity = 1 / correction factor"
+        used.append(entry)

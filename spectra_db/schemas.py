@@ -22,7 +22,7 @@ class SpectrumCreate(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     role: Literal["excitation", "emission", "two_photon_excitation", "absorption", "refractive_index",
-                  "extinction_index"]
+                  "extinction_index", "emission_correction"]
     variant: Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.\-]+$")] = "default"
     is_default: bool = True
     units: Literal["relative", "M^-1 cm^-1", "cm^-1", "1"]
@@ -66,7 +66,7 @@ class RecordCreate(BaseModel):
 
     id: Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[a-z0-9][a-z0-9_.\-]*$")]
     name: Annotated[str, Field(min_length=1, max_length=200)]
-    kind: Literal["protein", "dye", "solvent", "material"] = "dye"
+    kind: Literal["protein", "dye", "solvent", "material", "instrument"] = "dye"
     solvent: Annotated[str, Field(max_length=200)] | None = None
     extinction_peak_per_M_per_cm: Annotated[float, Field(gt=0.0, le=1e7)] | None = None
     extinction_peak_nm: Annotated[float, Field(ge=100.0, le=100_000.0)] | None = None

@@ -35,7 +35,8 @@ import sys
 from pathlib import Path
 
 COPY_DATE = "2026-12-14"
-CATALOG_VERSION = 1
+CATALOG_VERSION = 2
+"""2: adds the ``stardom_emission_correction`` instrument record (ADDED_HERE)."""
 
 ETHANOL_K = "ethanol_refractive_index_imag_sani_2016.csv"
 ETHANOL_MUA = "ethanol_absorption_from_sani_2016_k.csv"
@@ -51,9 +52,49 @@ ETHANOL_MUA_TRANSFORMATION = (
     "wavelengths converted from micrometres to nm, refractiveindex.info table cut to a <=2500 nm subset"
 )
 
-ROLES = ("excitation", "emission", "two_photon_excitation", "absorption", "refractive_index", "extinction_index")
+ROLES = ("excitation", "emission", "two_photon_excitation", "absorption", "refractive_index", "extinction_index",
+         "emission_correction")
 UNITS = ("relative", "M^-1 cm^-1", "cm^-1", "1")
-KINDS = ("protein", "dye", "solvent", "material")
+KINDS = ("protein", "dye", "solvent", "material", "instrument")
+
+# Records added in spectra_db/data itself (not from the shared folder): their CSVs live here, their provenance is
+# ADDED_SOURCES_MD (appended to SOURCES.md), and they are appended to the catalog after the shared ones.
+STARDOM_MCORR = "emission_correction_staRdom_mcorrs_4nm.csv"
+STARDOM_LICENSE = "AGPL (staRdom DESCRIPTION 'License: AGPL')"
+ADDED_HERE = [{
+    "id": "stardom_emission_correction", "name": "Spectrofluorometer emission correction (drEEM/staRdom example)",
+    "kind": "instrument", "solvent": None, "extinction_peak_per_M_per_cm": None, "extinction_peak_nm": None,
+    "quantum_yield": None, "excitation_max_nm": None, "emission_max_nm": None,
+    "origin": "staRdom (Pucher et al. 2019, Water 11:2366), example correction files of its EEM tutorial",
+    "license": STARDOM_LICENSE,
+    "reference": "Pucher, Wuensch, Weigelhofer, Murphy, Hein & Graeber 2019, Water 11:2366, doi 10.3390/w11112366",
+    "notes": ("Emission correction factors c(lambda) of the spectrofluorometer behind staRdom's example EEMs (the "
+              "instrument is not named in the file or the package documentation read here): a raw emission "
+              "spectrum times c is the corrected one, so the detector's relative responsivity is 1/c "
+              "(simulator: detectors[].responsivity = this record's id)."),
+    "spectra": [{
+        "role": "emission_correction", "variant": "mcorrs_4nm", "default": True, "file": STARDOM_MCORR,
+        "units": "relative",
+        "quantity": ("Emission correction factors, relative (dimensionless; multiply a raw emission spectrum by "
+                     "them), 290-702 nm, 4 nm"),
+        "origin": "staRdom example data (inst/extdata/CorrectionFiles/mcorrs_4nm.csv)",
+        "repository": "MatthiasPucher/staRdom", "path": "inst/extdata/CorrectionFiles/mcorrs_4nm.csv",
+        "commit": "daba3e4629dc76665d934815b372f6981e19373b", "license": STARDOM_LICENSE,
+        "transformation": "none (the header line and the column names added here)",
+    }],
+}]
+ADDED_SOURCES_MD = (
+    "\n\n---\n\n<!-- Added in spectra_db/data (not in the shared folder) -->\n"
+    "## Instrument correction curves (added in spectra_db/data)\n\n"
+    "| file | quantity | repository | path | commit | original source | license as stated by repository |\n"
+    "|---|---|---|---|---|---|---|\n"
+    f"| {STARDOM_MCORR} | spectrofluorometer emission correction factors, relative (multiply a raw emission "
+    "spectrum by them; the detector responsivity is their inverse); 290-702 nm, 4 nm | MatthiasPucher/staRdom | "
+    "inst/extdata/CorrectionFiles/mcorrs_4nm.csv | daba3e4629dc76665d934815b372f6981e19373b (the stored version) | "
+    "staRdom example data for its EEM tutorial (Pucher et al. 2019, Water 11:2366); the instrument is not named | "
+    f"{STARDOM_LICENSE} |\n\n"
+    "The values are those of the file; a `#` header line and the `wavelength_nm,value` column names were added.\n"
+)
 HEX40 = re.compile(r"\b[0-9a-f]{40}\b")
 
 # What was done to each source file before it reached the shared folder (SOURCES.md preamble + file headers).
@@ -354,7 +395,7 @@ def build(source: Path, out_dir: Path) -> None:
         "provenance given in the tables below. `build_catalog.py SOURCE_DIR` rebuilds this folder.\n"
         "The shared SOURCES.md follows unchanged.\n\n---\n\n"
     )
-    (out_dir / "SOURCES.md").write_text(preface + sources_text, encoding="utf-8", newline="")
+    (out_dir / "SOURCES.md").write_text(preface + sources_text + ADDED_SOURCES_MD, encoding="utf-8", newline="")
 
     # 4. records
     records = []
@@ -391,6 +432,7 @@ def build(source: Path, out_dir: Path) -> None:
         rec["spectra"] = [spectrum_entry(out_dir, sources, *s) for s in m["spectra"]]
         records.append(rec)
 
+    records.extend(json.loads(json.dumps(ADDED_HERE)))
     catalog = {"catalog_version": CATALOG_VERSION, "records": records}
     (out_dir / "catalog.json").write_text(json.dumps(catalog, indent=2, ensure_ascii=False) + "\n",
                                           encoding="utf-8", newline="")
