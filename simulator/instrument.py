@@ -161,3 +161,29 @@ def recorded_spectra(scene: Scene, spectra: dict) -> dict:
         spd.recorded_photons_per_nm = (w @ phi).tolist()
         spd.recorded_photons_per_nm_stderr = np.sqrt((w * w) @ (se * se)).tolist()
     return spectra
+
+
+def view_arrays(scene: Scene) -> dict[str, np.ndarray]:
+    """Kernel arrays of the face detectors' field windows (:func:`simulator.kernels.detectors.in_view`)."""
+    faces = scene.face_detectors
+    nd = len(faces)
+    flag = np.zeros(nd, dtype=np.int64)
+    centre = np.zeros((nd, 3))
+    half = np.full((nd, 3), np.inf)
+    optics = np.zeros((nd, 4))
+    g = scene.geometry
+    for k, det in enumerate(faces):
+        if det.view is None:
+            continue
+        flag[k] = 1
+        axis, _, sign = scene.face_plane(det.face)
+        centre[k] = det.view.centre_cm if det.view.centre_cm is not None else (0.0, 0.0, 0.0)
+        others = [a for a in range(3) if a != axis]
+        for j, a in enumerate(others):
+            half[k, a] = 0.5 * det.view.window_cm[j]
+        inner = sign * 0.5 * g.inner_size_cm[axis]
+        t = g.wall_thickness_cm
+        optics[k] = (g.n_outside / g.n_wall if t > 0 else 0.0, t, g.n_outside / g.n_medium,
+                     abs(inner - centre[k, axis]))
+    return {"det_view": flag, "det_view_centre": np.ascontiguousarray(centre),
+            "det_view_half": np.ascontiguousarray(half), "det_view_optics": np.ascontiguousarray(optics)}

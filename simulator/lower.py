@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .instrument import view_arrays
 from .scene import AnisotropySpectrum, CoefficientSpectrum, PowerLaw, Scene, integrate_bins
 
 LN10 = math.log(10.0)
@@ -82,6 +83,10 @@ class KernelInputs(NamedTuple):
     cam_band: np.ndarray  # (nc, nb) int64 spectral band of each output bin
     mu_s: np.ndarray  # (nw,) scattering coefficient, cm^-1 (the parts of mu_t, for the weighted elastic kernel)
     mu_a: np.ndarray  # (nw,) absorption coefficient, background and fluorophores, cm^-1
+    det_view: np.ndarray  # (nd,) int64 1 where the detector has a field window (simulator.instrument.view_arrays)
+    det_view_centre: np.ndarray  # (nd, 3) window centre, cm
+    det_view_half: np.ndarray  # (nd, 3) window half-sides, cm (inf along the face's axis)
+    det_view_optics: np.ndarray  # (nd, 4) n_out/n_wall, wall thickness (cm), n_out/n_medium, window depth (cm)
 
 
 def emission_distributions(ki: KernelInputs) -> np.ndarray:
@@ -317,4 +322,5 @@ def lower_scene(scene: Scene) -> KernelInputs:
         cam_band=c(cam_band, dtype=np.int64),
         mu_s=c(coef["mu_s"], dtype=np.float64),
         mu_a=c(parts[1:].sum(axis=0), dtype=np.float64),
+        **view_arrays(scene),
     )

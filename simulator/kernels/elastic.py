@@ -30,7 +30,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .detectors import detector_sees
+from .detectors import detector_sees, in_view
 from .flags import JIT, JIT_PARALLEL
 from .rng import next_uniform
 from .sampling import rotate_direction_cs, sample_cdf, sample_hg_cos
@@ -227,7 +227,9 @@ def _trace_weighted(ki, state, n_photons, entries, entries_sq, energy, energy_sq
             v[fate] += weight
             b = ki.out_bin[w]
             for k in range(nd):
-                if detector_sees(p, d, face, k, ki.det_face, ki.det_centre, ki.det_r2, ki.det_cos_min):
+                if detector_sees(p, d, face, k, ki.det_face, ki.det_centre, ki.det_r2, ki.det_cos_min) and (
+                        ki.det_view[k] == 0 or in_view(p, d, face, k, ki.det_view_centre, ki.det_view_half,
+                                                       ki.det_view_optics)):
                     det_w[k, b] += weight
                     det_w2[k, b] += weight * weight
         for k in range(N_ENTRIES):

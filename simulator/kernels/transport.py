@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .detectors import detector_sees
+from .detectors import detector_sees, in_view
 from .flags import JIT, JIT_PARALLEL
 from .rng import next_uniform
 from .sampling import (
@@ -357,7 +357,9 @@ def _trace_photons(ki, state, n_photons, fates, energy, energy_sq, energy_xy, la
                 energy_xy[E_FLUORESCENCE_ESCAPED] += x * e0
             b = ki.out_bin[w]
             for k in range(nd):
-                if detector_sees(p, d, face, k, ki.det_face, ki.det_centre, ki.det_r2, ki.det_cos_min):
+                if detector_sees(p, d, face, k, ki.det_face, ki.det_centre, ki.det_r2, ki.det_cos_min) and (
+                        ki.det_view[k] == 0 or in_view(p, d, face, k, ki.det_view_centre, ki.det_view_half,
+                                                       ki.det_view_optics)):
                     det_count[k, b] += 1
                     if fluoresced:
                         det_fluor[k, last_emitter, b] += 1
