@@ -193,7 +193,7 @@ def _number_or_table(value) -> str:
     return "number"
 
 
-UNION_TAGS = ("number", "spectrum", "power_law", "face_detector", "camera")
+UNION_TAGS = ("number", "spectrum", "power_law", "face_detector", "camera", "record_id")
 """Tags of the number-or-spectrum unions; they appear in validation error locations and are dropped there."""
 
 CoefficientField = Annotated[
@@ -353,6 +353,14 @@ class ResponsivitySpectrum(_Tabulated):
         return self
 
 
+ResponsivityField = Annotated[
+    Annotated[Annotated[str, Field(min_length=1, max_length=100)], Tag("record_id")]
+    | Annotated[ResponsivitySpectrum, Tag("spectrum")],
+    Discriminator(lambda v: "record_id" if isinstance(v, str) else "spectrum"),
+]
+"""A detector responsivity: a spectra-database record id (resolved before validation) or a spectrum."""
+
+
 class View(StrictModel):
     """The field window of a detector's collection optics (right-angle or front-face viewing).
 
@@ -380,8 +388,7 @@ class Detector(StrictModel):
     # ---- instrument model (simulator/instrument.py, docs/instrument.md); absent from dumps when not given
     bandpass_nm: Annotated[float, Field(gt=0.0, le=1e5)] | None = Field(None, exclude_if=_is_none)
     """Emission monochromator: FWHM (nm) of its triangular slit function; adds ``recorded_photons_per_nm``."""
-    responsivity: Annotated[str, Field(min_length=1, max_length=100)] | ResponsivitySpectrum | None = Field(
-        None, exclude_if=_is_none)
+    responsivity: ResponsivityField | None = Field(None, exclude_if=_is_none)
     """Relative spectral responsivity of the detector (a spectrum, or the id of a spectra-database record with an
     emission correction curve, resolved to a spectrum before validation); adds ``recorded_photons_per_nm``."""
     view: View | None = Field(None, exclude_if=_is_none)

@@ -1,0 +1,85 @@
+"""Bad instrument input (issue 14) through the command line: exit 2, the field and the limit named, no traceback."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from simulator.cli import app
+
+GOOD = {
+    "geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 2.0], "wall_thickness_cm": 0.1, "n_medium": 1.33},
+    "source": {"kind": "pencil", "wavelength_nm": 450.0},
+    "detectors": [{"name": "side", "face": "+y"}],
+    "spectral_grid": {"start_nm": 400.0, "stop_nm": 700.0, "step_nm": 5.0},
+    "photons": 200,
+}
+RESP = {"wavelength_nm": [400.0, 700.0], "values": [1.0, 1.0]}
+
+
+def _set(scene, path, value):
+    keys = [int(k) if k.isdigit() else k for k in path.split(".")]
+    node = scene
+    for k in keys[:-1]:
+        node = node[k]
+    node[keys[-1]] = value
+    return scene
+
+
+CASES = [
+    ("source_bandpass_zero", "source.bandpass_nm", 0.0, ["source.bandpass_nm", "greater than 0"]),
+    ("source_bandpass_negative", "source.bandpass_nm", -2.0, ["source.bandpass_nm", "greater than 0"]),
+    ("source_bandpass_below_range", "source.bandpass_nm", 400.0, ["source.bandpass_nm 400", "below 100 nm"]),
+    ("detector_bandpass_zero", "detectors.0.bandpass_nm", 0.0, ["detectors.0.bandpass_nm", "greater than 0"]),
+    ("detector_bandpass_wider_than_grid", "detectors.0.bandpass_nm", 400.0,
+     ["detectors.0.bandpass_nm 400", "wider than spectral_grid", "305 nm wide"]),
+    ("detector_bandpass_finer_than_grid", "detectors.0.bandpass_nm", 2.0,
+     ["detectors.0.bandpass_nm 2", "narrower than spectral_grid.step_nm (5 nm)"]),
+    ("responsivity_negative", "detectors.0.responsivity", {**RESP, "values": [-1.0, 1.0]},
+     ["detectors.0.responsivity.values.0", "greater than or equal to 0"]),
+    ("responsivity_nan", "detectors.0.responsivity", {**RESP, "values": [float("nan"), 1.0]},
+     ["detectors.0.responsivity.values.0", "finite number"]),
+    ("responsivity_infinite", "detectors.0.responsivity", {**RESP, "values": [float("inf"), 1.0]},
+     ["detectors.0.responsivity.values.0", "finite number"]),
+    ("responsivity_not_covering", "detectors.0.responsivity", {"wavelength_nm": [450.0, 700.0], "values": [1, 1]},
+     ["detectors.0.responsivity", "covers 450-700 nm", "bins at 400-700 nm"]),
+    ("responsivity_unknown_record", "detectors.0.responsivity", "no_such_record",
+     ["detectors.0.responsivity", "no_such_record"]),
+    ("view_window_outside", "detectors.0.view", {"window_cm": [1.2, 0.2]},
+     ["detectors.0.view.window_cm", "outside the cuvette's liquid", "|x| <= 0.5 cm"]),
+    ("view_window_offset_outside", "detectors.0.view", {"window_cm": [0.2, 0.4], "centre_cm": [0.0, 0.0, 0.9]},
+     ["detectors.0.view.window_cm", "|z| <= 1 cm"]),
+    ("view_centre_outside", "detectors.0.view", {"window_cm": [0.2, 0.2], "centre_cm": [0.0, 0.7, 0.0]},
+     ["detectors.0.view.centre_cm", "outside the liquid"]),
+    ("view_window_zero", "detectors.0.view", {"window_cm": [0.0, 0.2]},
+     ["detectors.0.view.window_cm.0", "greater than 0"]),
+]
+
+
+@pytest.mark.parametrize("path, value, expected", [c[1:] for c in CASES], ids=[c[0] for c in CASES])
+def test_bad_instrument_input_exits_2(tmp_path, path, value, expected):
+    scene = _set(copy.deepcopy(GOOD), path, value)
+    f = tmp_path / "scene.json"
+    f.write_text(json.dumps(scene))
+    out = tmp_path / "out.json"
+    result = CliRunner().invoke(app, ["simulate", str(f), "--output", str(out)])
+    assert result.exit_code == 2, (result.exit_code, result.output, result.exception)
+    assert "Traceback" not in result.output
+    for text in expected:
+        assert text in result.output, (text, result.output)
+    assert not out.exists()
+
+
+def test_view_on_a_slab_and_with_the_path_estimator_are_refused(tmp_path):
+    slab = {**copy.deepcopy(GOOD), "geometry": {"kind": "slab", "thickness_cm": 1.0, "n_medium": 1.33},
+            "detectors": [{"name": "t", "face": "bottom", "view": {"window_cm": [0.2, 0.2]}}]}
+    path = {**copy.deepcopy(GOOD), "estimator": "path_fluorescence", "max_fluorescence_events": 1,
+            "detectors": [{"name": "side", "face": "+y", "view": {"window_cm": [0.2, 0.2]}}]}
+    for scene, text in ((slab, "in a cuvette only"), (path, "not supported by estimator 'path_fluorescence'")):
+        f = tmp_path / "scene.json"
+        f.write_text(json.dumps(scene))
+        result = CliRunner().invoke(app, ["simulate", str(f), "--output", str(tmp_path / "o.json")])
+        assert result.exit_code == 2 and "detectors.0.view" in result.output and text in result.output, result.output
