@@ -654,7 +654,8 @@ class Scene(StrictModel):
                                      f"({grid.edges_nm[0]:g}-{grid.edges_nm[-1]:g} nm, {width:g} nm wide)")
             r = det.responsivity
             if isinstance(r, str):
-                raise ValueError(f"{where}.responsivity: '{r}' was not resolved from the spectra database")
+                # a pydantic validator reports ValueError (a TypeError would escape as a traceback)
+                raise ValueError(f"{where}.responsivity: '{r}' was not resolved from the spectra database")  # noqa: TRY004
             if r is not None and not r.covers(float(grid.centres_nm[0]), float(grid.centres_nm[-1])):
                 raise ValueError(f"{where}.responsivity: the spectrum covers {r.wavelength_nm[0]:g}-"
                                  f"{r.wavelength_nm[-1]:g} nm but spectral_grid has bins at "
@@ -906,14 +907,10 @@ class Scene(StrictModel):
         return np.concatenate((centres[used], np.asarray(extra, dtype=float)))
 
     def _check_spectra(self) -> None:
-        grid = self.spectral_grid
-        lo_edge, hi_edge = grid.edges_nm[0], grid.edges_nm[-1]
         src = self.source
-        if src.wavelength_nm is not None:
-            # a line (or band) outside the grid is valid: the grid is what detectors record (simulator/instrument.py
-            # carries the light on a grid widened to the band, and records only the scene's own bins)
-            pass
-        else:
+        # a line (or band) outside the grid is valid: the grid is what detectors record (simulator/instrument.py
+        # carries the light on a grid widened to the band, and records only the scene's own bins)
+        if src.wavelength_nm is None:
             self._check_inside_grid(src.spectrum.wavelength_nm, src.spectrum.values, "source.spectrum")
         if self.max_fluorescence_events != 0:
             for i, f in enumerate(self.medium.fluorophores):
