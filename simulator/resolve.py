@@ -68,6 +68,21 @@ def _grid_points(data: dict) -> np.ndarray | None:
     return np.unique(np.asarray(points, dtype=float))
 
 
+def _lowest_used_nm(data: dict, points: np.ndarray) -> float:
+    """The lowest wavelength the scene carries (the first bin centre, or the source line or band below it): the
+    grid's outer edge, half a bin below the first centre, is not evaluated by the kernels."""
+    from .scene import SpectralGrid
+
+    grid = SpectralGrid.model_validate(data.get("spectral_grid") or {})
+    lowest = float(grid.centres_nm[0])
+    src = data.get("source")
+    if isinstance(src, dict) and isinstance(src.get("wavelength_nm"), (int, float)):
+        band = src.get("bandpass_nm")
+        reach = float(band) + 0.5 * grid.step_nm if isinstance(band, (int, float)) and band > 0 else 0.0
+        lowest = min(lowest, float(src["wavelength_nm"]) - reach)
+    return max(lowest, float(points[0]))
+
+
 def _on_grid(wavelength_nm, values, points: np.ndarray, resample) -> tuple[np.ndarray, np.ndarray]:
     """A measured spectrum restricted to the grid's range, zero outside its measured range.
 
@@ -178,8 +193,8 @@ def resolve_references(data: dict, repository=None) -> dict:
         if rec.kind != "solvent":
             raise ValueError(f"medium.solvent: '{solvent}' is a {rec.kind}, not a solvent")
         medium["solvent_version"] = rec.version
-        ab_w, ab_v, ab_variant = _solvent_absorption(repo, rec, medium.get("solvent_absorption_variant"), points,
-                                                     used)
+        ab_w, ab_v, ab_variant = _solvent_absorption(repo, rec, medium.get("solvent_absorption_variant"),
+                                                     _lowest_used_nm(data, points), used)
         medium["solvent_absorption_variant"] = ab_variant
         ab_points, mu = _on_grid(ab_w, ab_v, points, resample)
         medium["solvent_absorption_per_cm"] = {"wavelength_nm": ab_points.tolist(), "values": mu.tolist()}
@@ -202,7 +217,7 @@ def _record_entry(field: str, record_id: str, version, role: str, s) -> dict:
             "range_nm": list(s.range_nm), "units": s.units, "license": s.license}
 
 
-def _solvent_absorption(repo, rec, variant: str | None, points: np.ndarray, used: list) -> tuple:
+def _solvent_absorption(repo, rec, variant: str | None, lowest_nm: float, used: list) -> tuple:
     """The solvent's absorption (wavelengths, values, variant name) and its ``records_used`` entry.
 
     The named variant, or the default; or, where :data:`UV_EXTENSIONS` has an extension for the solvent and the
@@ -218,7 +233,7 @@ def _solvent_absorption(repo, rec, variant: str | None, points: np.ndarray, used
     try:
         if composite is not None and variant in (None, composite):
             base = repo.spectrum(rec.id, "absorption", variant=ext[0] if variant else None, version=rec.version)
-            if variant == composite or (base.variant == ext[0] and points[0] < base.range_nm[0] - 1e-9):
+            if variant == composite or (base.variant == ext[0] and lowest_nm < base.range_nm[0] - 1e-9):
                 low = repo.spectrum(rec.id, "absorption", variant=ext[1], version=rec.version)
                 lw, lv = np.asarray(low.wavelength_nm), np.asarray(low.values)
                 keep = lw < base.wavelength_nm[0] - 1e-9

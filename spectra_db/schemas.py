@@ -7,9 +7,10 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
-ROLES = ("excitation", "emission", "two_photon_excitation", "absorption", "refractive_index", "extinction_index")
+ROLES = ("excitation", "emission", "two_photon_excitation", "absorption", "refractive_index", "extinction_index",
+         "emission_correction")
 UNITS = {"relative", "M^-1 cm^-1", "cm^-1", "1"}
-KINDS = ("protein", "dye", "solvent", "material")
+KINDS = ("protein", "dye", "solvent", "material", "instrument")
 IMPORT_RANGE_NM = (200.0, 2500.0)
 """Wavelength range accepted from users. Shipped data (validated with ``context={"shipped": True}``) may extend to
 SHIPPED_RANGE_NM: e.g. the ethanol refractive index of Sani & Dell'Oro 2016 starts at 185 nm."""

@@ -35,7 +35,8 @@ ERRORS = {404: {"model": ErrorPublic, "description": "Unknown id, version, role 
           503: {"model": ErrorPublic, "description": "Starting: the database is not migrated yet (`Retry-After`)."}}
 
 Kind = Literal["protein", "dye", "solvent", "material", "instrument"]
-Role = Literal["excitation", "emission", "two_photon_excitation", "absorption", "refractive_index", "extinction_index"]
+Role = Literal["excitation", "emission", "two_photon_excitation", "absorption", "refractive_index", "extinction_index",
+               "emission_correction"]
 assert set(KINDS) == set(Kind.__args__) and set(ROLES) == set(Role.__args__)
 Nm = Annotated[float, Query(ge=100.0, le=100_000.0)]
 

@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import copy
 import json
+import time
 
 import pytest
+from fastapi.testclient import TestClient
 from typer.testing import CliRunner
 
+from service.app import create_app
+from service.settings import Settings
 from simulator.cli import app
 
 GOOD = {
@@ -83,3 +87,16 @@ def test_view_on_a_slab_and_with_the_path_estimator_are_refused(tmp_path):
         f.write_text(json.dumps(scene))
         result = CliRunner().invoke(app, ["simulate", str(f), "--output", str(tmp_path / "o.json")])
         assert result.exit_code == 2 and "detectors.0.view" in result.output and text in result.output, result.output
+
+
+def test_bad_instrument_input_is_http_422(tmp_path):
+    scene = _set(copy.deepcopy(GOOD), "detectors.0.view", {"window_cm": [1.2, 0.2]})
+    settings = Settings(database_url=f"sqlite:///{tmp_path / 'service.db'}", workers=0, warmup=False)
+    with TestClient(create_app(settings)) as client:
+        for _ in range(600):
+            if client.get("/ready").status_code == 200:
+                break
+            time.sleep(0.1)
+        r = client.post("/simulations", json=scene)
+    assert r.status_code == 422, r.text
+    assert "detectors.0.view.window_cm" in r.text and "|x| <= 0.5 cm" in r.text

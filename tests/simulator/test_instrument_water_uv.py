@@ -63,3 +63,11 @@ def test_named_variants_still_win():
     scene = load_scene(water_scene(400.0, 500.0, 450.0,
                                    solvent_absorption_variant="pope_fry_1997+segelstein_1981"))
     assert scene.medium.solvent_absorption_variant == "pope_fry_1997+segelstein_1981"
+
+
+def test_a_grid_starting_at_380_nm_keeps_the_default():
+    """Its outer edge (379.5 nm) is not a wavelength the kernels evaluate: the scene resolves as before."""
+    scene = load_scene(water_scene(380.0, 600.0, 450.0))
+    assert scene.medium.solvent_absorption_variant == "pope_fry_1997"
+    assert load_scene(water_scene(379.0, 600.0, 450.0)).medium.solvent_absorption_variant == (
+        "pope_fry_1997+segelstein_1981")
