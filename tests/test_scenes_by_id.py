@@ -238,13 +238,15 @@ def test_water_adds_pope_fry_absorption_and_refractive_index():
     assert ref_500 == pytest.approx(2.04e-4, abs=1e-12)  # the Pope & Fry value at 500 nm
 
     s = Scene.model_validate(_water_scene())
-    assert s.medium.solvent_absorption_variant == "pope_fry_1997"
+    # the grid reaches 340 nm, below Pope & Fry's 380 nm: Segelstein 1981 extends it there (issue 14), and Pope & Fry
+    # is unchanged where it is measured
+    assert s.medium.solvent_absorption_variant == "pope_fry_1997+segelstein_1981"
     assert s.medium.solvent_version == 1
     assert _mu_a_at(s, 500.0) == pytest.approx(ref_500, rel=1e-12)
     # the refractive index at the source wavelength, from Segelstein 1981
     assert abs(s.geometry.n_medium - float(np.interp(500.0, n_w, n_v))) < 1e-6
     roles = {(r["role"], r["variant"]) for r in s.records_used}
-    assert roles == {("absorption", "pope_fry_1997"), ("refractive_index", "segelstein_1981")}
+    assert roles == {("absorption", "pope_fry_1997+segelstein_1981"), ("refractive_index", "segelstein_1981")}
     assert [r.get("at_nm") for r in s.records_used if r["role"] == "refractive_index"] == [500.0]
 
     # an explicit absorption is added to the solvent's
@@ -286,12 +288,15 @@ def test_water_absorption_variant_selection():
 
 
 def test_warning_when_a_used_wavelength_is_outside_a_measured_range():
-    # Pope & Fry 1997 covers 380-727.5 nm; a 350 nm line is outside it
-    r = simulate(_water_scene(350.0), photons=1000)
+    # Pope & Fry 1997 covers 380-727.5 nm; a 350 nm line is outside it (named: the default now extends it with
+    # Segelstein 1981 below 380 nm, issue 14, and warns no more)
+    r = simulate(_water_scene(350.0, solvent_absorption_variant="pope_fry_1997"), photons=1000)
     hits = [w for w in r.warnings if "water" in w]
     assert len(hits) == 1, r.warnings
     assert "380" in hits[0] and "727.5" in hits[0] and "350" in hits[0] and "absorption" in hits[0]
     assert [x["variant"] for x in r.provenance.records if x["role"] == "absorption"] == ["pope_fry_1997"]
+    default = simulate(_water_scene(350.0), photons=1000)
+    assert not [w for w in default.warnings if "water" in w], default.warnings
     # inside the measured range there is no such warning
     ok = simulate(_water_scene(500.0), photons=1000)
     assert not [w for w in ok.warnings if "water" in w], ok.warnings
