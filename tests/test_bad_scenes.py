@@ -97,7 +97,13 @@ BAD_SCENES = [
     ("scattering_spectrum_not_covering_fluorescence",
      _with("medium.scattering_per_cm", {"wavelength_nm": [400.0, 520.0], "values": [1.0, 1.0]}),
      ["medium.scattering_per_cm"]),
-    ("source_wavelength_outside_grid", _with("source.wavelength_nm", 750.0), ["source.wavelength_nm"]),
+    # a line outside the grid is valid (issue 14: the grid is what detectors record), but the medium's spectra must
+    # still cover it
+    ("source_wavelength_outside_medium_spectra",
+     json.dumps({**GOOD, "source": {"kind": "pencil", "wavelength_nm": 750.0},
+                 "medium": {**GOOD["medium"], "absorption_per_cm": {"wavelength_nm": [400.0, 700.0],
+                                                                    "values": [0.1, 0.1]}}}),
+     ["medium.absorption_per_cm", "covers 400-700 nm", "750"]),
     ("emission_outside_grid",
      _with("medium.fluorophores.0.emission", {"wavelength_nm": [650.0, 700.0, 760.0], "relative": [0.0, 1.0, 0.0]}),
      ["medium.fluorophores.0.emission"]),
