@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .instrument import view_arrays
 from .scene import AnisotropySpectrum, CoefficientSpectrum, PowerLaw, Scene, integrate_bins
 
 LN10 = math.log(10.0)
@@ -82,6 +83,10 @@ class KernelInputs(NamedTuple):
     cam_band: np.ndarray  # (nc, nb) int64 spectral band of each output bin
     mu_s: np.ndarray  # (nw,) scattering coefficient, cm^-1 (the parts of mu_t, for the weighted elastic kernel)
     mu_a: np.ndarray  # (nw,) absorption coefficient, background and fluorophores, cm^-1
+    det_view: np.ndarray  # (nd,) int64 1 where the detector has a field window (simulator.instrument.view_arrays)
+    det_view_centre: np.ndarray  # (nd, 3) window centre, cm
+    det_view_half: np.ndarray  # (nd, 3) window half-sides, cm (inf along the face's axis)
+    det_view_optics: np.ndarray  # (nd, 4) n_out/n_wall, wall thickness (cm), n_out/n_medium, window depth (cm)
 
 
 def emission_distributions(ki: KernelInputs) -> np.ndarray:
@@ -122,6 +127,10 @@ def kernel_wavelengths(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
     centres = grid.centres_nm
     out_bin = np.arange(grid.n_bins, dtype=np.int64)
     line = -1
+    if scene.source.bandpass_nm is not None or (scene.source.wavelength_nm is not None
+                                                and grid.bin_of(scene.source.wavelength_nm) is None):
+        raise ValueError("lower_scene: a source band, or a line outside spectral_grid, is lowered from "
+                         "simulator.instrument.run_scene(scene), which carries it on a widened grid")
     if scene.source.wavelength_nm is not None:
         line = grid.n_bins
         centres = np.append(centres, scene.source.wavelength_nm)
@@ -313,4 +322,5 @@ def lower_scene(scene: Scene) -> KernelInputs:
         cam_band=c(cam_band, dtype=np.int64),
         mu_s=c(coef["mu_s"], dtype=np.float64),
         mu_a=c(parts[1:].sum(axis=0), dtype=np.float64),
+        **view_arrays(scene),
     )

@@ -34,8 +34,9 @@ ERRORS: dict[int | str, dict[str, Any]] = {
           422: {"model": ErrorPublic, "description": "Invalid query: the field and the limit."},
           503: {"model": ErrorPublic, "description": "Starting: the database is not migrated yet (`Retry-After`)."}}
 
-Kind = Literal["protein", "dye", "solvent", "material"]
-Role = Literal["excitation", "emission", "two_photon_excitation", "absorption", "refractive_index", "extinction_index"]
+Kind = Literal["protein", "dye", "solvent", "material", "instrument"]
+Role = Literal["excitation", "emission", "two_photon_excitation", "absorption", "refractive_index", "extinction_index",
+               "emission_correction"]
 assert set(KINDS) == set(get_args(Kind)) and set(ROLES) == set(get_args(Role))
 Nm = Annotated[float, Query(ge=100.0, le=100_000.0)]
 
