@@ -12,25 +12,17 @@ from typing import Any
 import numba
 import numpy as np
 
-from .camera import camera_results
+from spectra_db import SpectraRepository
+
 from .checks import run_checks
-from .estimators.elastic import WeightedTally, run_elastic
-from .estimators.forward import Progress, run_forward
-from .estimators.path_fluorescence import run_path_fluorescence
+from .estimators import ESTIMATORS
+from .estimators.driver import Progress
 from .lower import lower_scene
-from .result import (
-    Provenance,
-    SimulationResult,
-    Tally,
-    detector_spectra,
-    fluorophore_tallies,
-    ledgers,
-    path_detector_spectra,
-    work_per_photon,
-)
 from .planner import plan_scene
-from .runners import LocalRunner, Runner, resolve_runner
-from .scene import Scene
+from .resolve import validate_scene
+from .result import Provenance, SimulationResult
+from .runners import LocalRunner, resolve_runner
+from .scene import Scene, has_references
 from .stopping import Stopping, rule_for
 
 
@@ -42,15 +34,22 @@ def package_version() -> str:
         return "0+unknown"
 
 
-def load_scene(source: str | Path | dict[str, Any] | Scene) -> Scene:
-    """Validate a scene given as a model, a dict, a JSON string or a path to a JSON file."""
+def load_scene(source: str | Path | dict[str, Any] | Scene, repository: SpectraRepository | None = None) -> Scene:
+    """Validate a scene given as a model, a dict, a JSON string or a path to a JSON file, looking its dye and solvent
+    references up in ``repository`` (default: the configured spectra database, opened only for a scene that has
+    references; :func:`simulator.resolve.validate_scene`)."""
     if isinstance(source, Scene):
         return source
     if isinstance(source, dict):
-        return Scene.model_validate(source)
-    if isinstance(source, Path) or (isinstance(source, str) and not source.lstrip().startswith("{")):
-        return Scene.model_validate_json(Path(source).read_text())
-    return Scene.model_validate_json(source)
+        return validate_scene(source, repository)
+    text = source if isinstance(source, str) and source.lstrip().startswith("{") else Path(source).read_text()
+    try:
+        data = json.loads(text)
+    except ValueError:
+        data = None
+    if isinstance(data, dict) and has_references(data):
+        return validate_scene(data, repository)
+    return Scene.model_validate_json(text)  # JSON mode, as before references were resolved outside validation
 
 
 def scene_sha256(scene: Scene) -> str:
@@ -82,18 +81,6 @@ def _warnings_spectra(scene: Scene) -> list[str]:
     return out
 
 
-def _warnings(scene: Scene, tally) -> list[str]:
-    out = _warnings_spectra(scene)
-    trunc = tally.truncated
-    if trunc:
-        out.append(
-            f"{trunc} of {tally.photons} photons were truncated (more than {scene.max_interactions_per_photon} "
-            "interactions, trapped by total internal reflection, or travelling parallel to an infinite slab); "
-            "they are in ledger['truncated']"
-        )
-    return out
-
-
 def _provenance(scene: Scene, photons: int, chunks: int, threads: int, runner: str = "local") -> Provenance:
     return Provenance(
         seed=scene.seed,
@@ -111,37 +98,9 @@ def _provenance(scene: Scene, photons: int, chunks: int, threads: int, runner: s
     )
 
 
-PATH_NOTE = ("estimator 'path_fluorescence' estimates the detected single-event fluorescence only: photons_per_nm "
-             "is the fluorescence (elastic light is not estimated), and the ledgers and fluorophore tallies are "
-             "empty; run estimator 'forward' for them")
-
-
 def _stopping(rule, record: dict, elapsed_s: float) -> Stopping:
     return Stopping(target_relative_error=rule.target, signal=rule.description, elapsed_s=elapsed_s,
                     time_budget_s=rule.time_budget_s, **record)
-
-
-def _simulate_path(scene: Scene, ki, n_threads: int, progress: Progress | None, t0: float,
-                   runner: Runner, runner_name: str) -> SimulationResult:
-    rule = rule_for(scene)
-    tally = run_path_fluorescence(scene, ki, photons=rule.cap, seed=scene.seed,
-                                  chunk_photons=scene.chunk_photons, threads=n_threads, progress=progress,
-                                  rule=rule, runner=runner)
-    mean, var, total_var = tally.mean_and_variance()
-    paths = tally.adjoint_paths * ki.det_face.shape[0] + tally.light_paths
-    return SimulationResult(
-        ledger={}, ledger_stderr={}, energy_ledger={}, energy_ledger_stderr={},
-        detectors=path_detector_spectra(mean, var, total_var, [d.name for d in scene.face_detectors],
-                                        scene.spectral_grid.centres_nm, scene.spectral_grid.step_nm),
-        fluorophores={},
-        work={"detector_side_paths_per_detector": float(tally.adjoint_paths),
-              "light_side_paths": float(tally.light_paths),
-              "collisions_per_path": float(tally.work.sum() / max(paths, 1))},
-        warnings=[*_warnings_spectra(scene), PATH_NOTE],
-        provenance=_provenance(scene, paths, tally.chunks, n_threads, runner_name),
-        elapsed_s=time.perf_counter() - t0,
-        stopping=_stopping(rule, tally.stopping, time.perf_counter() - t0),
-    )
 
 
 def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, seed: int | None = None,
@@ -183,6 +142,8 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
     if changes:
         scene = Scene.model_validate({**scene.model_dump(exclude_unset=True), **changes})
         ki = lower_scene(scene)
+    estimator = ESTIMATORS[(scene.estimator, plan.kernel)]
+    rule = rule_for(scene)
     previous = numba.get_num_threads()
     n_threads = previous if threads is None else int(threads)
     run_on, owned = resolve_runner(runner, n_threads)
@@ -191,49 +152,22 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
         runner_name = run_on.name
         if not isinstance(run_on, LocalRunner):
             n_threads = run_on.threads  # batches are sized by the threads of the whole cluster
-        if scene.estimator == "path_fluorescence":
-            result = _simulate_path(scene, ki, n_threads, progress, t0, run_on, runner_name)
-            result.provenance.scene_sha256 = scene_sha256(user_scene)
-            result.plan = plan
-            result.checks = run_checks(scene, result, ki)
-            return result
-        rule = rule_for(scene)
-        run = run_elastic if plan.kernel == "weighted_elastic" else run_forward
-        tally = run(ki, photons=rule.cap, seed=scene.seed, chunk_photons=scene.chunk_photons,
-                    threads=n_threads, progress=progress, rule=rule, runner=run_on)
+        tally = estimator.run(scene, ki, photons=rule.cap, seed=scene.seed, chunk_photons=scene.chunk_photons,
+                              threads=n_threads, progress=progress, rule=rule, runner=run_on)
     finally:
         numba.set_num_threads(previous)
         if owned:
             run_on.close()
-    centres = scene.spectral_grid.centres_nm
-    names = [d.name for d in scene.face_detectors]
-    fluorophores = [f.name for f in scene.medium.fluorophores]
-    if isinstance(tally, WeightedTally):
-        ledger, ledger_se, energy, energy_se = tally.ledgers()
-        spectra = tally.detector_spectra(names, centres, scene.spectral_grid.step_nm, fluorophores)
-        by_fluorophore = tally.fluorophore_tallies(fluorophores)
-        work = tally.work_per_photon()
-    else:
-        ledger, ledger_se, energy, energy_se = ledgers(tally)
-        spectra = detector_spectra(tally, names, centres, scene.spectral_grid.step_nm, fluorophores)
-        by_fluorophore = fluorophore_tallies(tally, fluorophores)
-        work = work_per_photon(tally)
+    fields = estimator.result_fields(scene, ki, tally)
+    photons, chunks = fields.pop("photons"), fields.pop("chunks")
+    fields["warnings"] = [*_warnings_spectra(scene), *fields["warnings"]]
     result = SimulationResult(
-        ledger=ledger,
-        ledger_stderr=ledger_se,
-        energy_ledger=energy,
-        energy_ledger_stderr=energy_se,
-        detectors=spectra,
-        fluorophores=by_fluorophore,
-        work=work,
-        warnings=_warnings(scene, tally),
-        provenance=_provenance(user_scene, tally.photons, tally.chunks, n_threads, runner_name),
+        **fields,
+        provenance=_provenance(user_scene, photons, chunks, n_threads, runner_name),
         elapsed_s=time.perf_counter() - t0,
         stopping=_stopping(rule, tally.stopping, time.perf_counter() - t0),
         plan=plan,
     )
-    if isinstance(tally, Tally):
-        result.cameras = camera_results(scene, ki, tally)
     result.checks = run_checks(scene, result, ki)
     return result
 

@@ -41,7 +41,9 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from .scene import integrate_bins
+from .checks import mean_launched_energy
+from .spectral import integrate_bins
+from .stats import binomial_stderr
 
 LUMINOUS_EFFICACY_LM_PER_W = 683.0
 EXPOSURE_PERCENTILE = 99.0
@@ -218,8 +220,6 @@ def camera_results(scene, ki, tally) -> dict[str, CameraResult]:
     cams = scene.cameras
     if not cams:
         return {}
-    from .checks import mean_launched_energy
-    from .result import binomial_stderr
 
     n = tally.photons
     image = tally.cam_image

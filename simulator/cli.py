@@ -127,8 +127,10 @@ def simulate(
             data[key] = value
     from spectra_db.migrate import DatabaseTooNew
 
+    from .resolve import validate_scene  # CLI start-up laziness: the simulator and the database load on use
+
     try:
-        model = Scene.model_validate(data)
+        model = validate_scene(data)
     except ValidationError as exc:
         fail(f"invalid scene {str(scene)!r}:", format_validation_error(exc))
     except DatabaseTooNew as exc:

@@ -20,7 +20,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .scene import AnisotropySpectrum, CoefficientSpectrum, PowerLaw, Scene, integrate_bins
+from .scene import AnisotropySpectrum, CoefficientSpectrum, PowerLaw, Scene
+from .spectral import cdf_of, integrate_bins
 
 LN10 = math.log(10.0)
 MAX_INTERFACE_STREAK = 100_000
@@ -109,13 +110,6 @@ def _coefficient(value: float | CoefficientSpectrum | AnisotropySpectrum | Power
     return np.full(wavelengths.shape, float(value))
 
 
-def _cdf(mass: np.ndarray) -> np.ndarray:
-    c = np.cumsum(mass, dtype=float)
-    c /= c[-1]
-    c[-1] = 1.0
-    return np.ascontiguousarray(c)
-
-
 def kernel_wavelengths(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
     """Wavelength (nm) of each kernel wavelength index, its output bin, and the line index (or -1)."""
     grid = scene.spectral_grid
@@ -185,7 +179,7 @@ def lower_scene(scene: Scene) -> KernelInputs:
     for i, f in enumerate(scene.medium.fluorophores):
         mass, _ = integrate_bins(f.emission.wavelength_nm, f.emission.relative, edges)
         if mass.sum() > 0:
-            emission[i] = _cdf(mass)
+            emission[i] = cdf_of(mass)
         else:
             emission[i] = 1.0
     if line >= 0:
@@ -194,7 +188,7 @@ def lower_scene(scene: Scene) -> KernelInputs:
         sp = scene.source.spectrum
         # photons per nm are proportional to power * lambda
         mass, _ = integrate_bins(sp.wavelength_nm, sp.values, edges, times_x=sp.quantity == "power")
-        source_cdf = _cdf(mass)
+        source_cdf = cdf_of(mass)
 
     g = scene.geometry
     inf = math.inf

@@ -9,7 +9,7 @@ Decisions
 * **Fluorescence** is modelled when a fluorophore with a non-zero quantum yield absorbs at a source wavelength
   (and ``max_fluorescence_events`` is not 0). Otherwise the run is elastic, and where the medium does not scatter
   (unless the scene has a camera, whose images count photons, or ``shortcuts`` is false, or ``elastic_kernel``
-  says otherwise) it runs on the weighted elastic kernel (:mod:`simulator.kernels.elastic`): absorption is
+  says otherwise) it runs on the weighted elastic kernel (:mod:`simulator.kernels.weighted`): absorption is
   carried as the packet's weight instead of ending it. In scattering media that kernel measured 0.05x-1.0x the
   analog one's speed to a given error (bench/shortcuts.py), so there it runs only when ``elastic_kernel`` is
   ``"weighted"``.
@@ -61,9 +61,11 @@ class Plan(BaseModel):
     items: list[PlanItem]
     shortcuts: list[str]
     """Scene changes the planner made (e.g. ``max_fluorescence_events: 1``) and the kernel it chose."""
-    kernel: Literal["analog", "weighted_elastic"] = "analog"
-    """The forward kernel that runs the scene: ``"analog"`` (simulator/kernels/transport.py) or
-    ``"weighted_elastic"`` (simulator/kernels/elastic.py); for estimator ``path_fluorescence``, ``"analog"``."""
+    kernel: Literal["analog", "weighted"] = "analog"
+    """The forward kernel that runs the scene: ``"analog"`` (simulator/kernels/transport.py) or ``"weighted"``
+    (simulator/kernels/weighted.py, the scene's ``elastic_kernel: "weighted"``); for estimator
+    ``path_fluorescence``, ``"analog"``. With ``scene.estimator`` it picks the estimator
+    (:data:`simulator.estimators.ESTIMATORS`)."""
 
 
 def _target(scene) -> float | None:
@@ -146,7 +148,7 @@ def plan_scene(scene, ki) -> tuple[Plan, dict]:
                        "speed to a given error (bench/shortcuts.py); elastic_kernel 'weighted' forces it")
         else:
             why_not = None
-            kernel = "weighted_elastic"
+            kernel = "weighted"
             why = "elastic_kernel is 'weighted'" if scene.elastic_kernel == "weighted" else "nothing fluoresces"
             shortcuts.append(f"weighted elastic kernel (absorption as weight, roulette; {why})")
         if why_not:
@@ -154,7 +156,7 @@ def plan_scene(scene, ki) -> tuple[Plan, dict]:
                                   reason=f"analog kernel: {why_not}", left_out_estimate=0.0))
     if scattering:
         reason = "mu_s > 0 at used wavelengths"
-    elif kernel == "weighted_elastic":
+    elif kernel == "weighted":
         reason = "mu_s = 0: every flight is an exact Beer-Lambert flight to the next surface (weight exp(-mu_a L))"
     else:
         reason = "mu_s = 0: straight flights to the next surface; the analog kernel samples the absorption point"

@@ -1,7 +1,9 @@
 """Scenes by id: fluorophores named by ``dye`` and media named by ``solvent`` are filled in from the spectra database.
 
-:func:`resolve_references` runs before the scene model validates (``Scene``'s "before" validator). It looks the
-records up (newest version unless ``dye_version`` / ``solvent_version`` is given), resamples their spectra onto
+:func:`resolve_references` runs on the raw scene before it is validated: :func:`simulator.load_scene` and
+:func:`simulator.simulate` call it through :func:`validate_scene` with the default database, the service with its
+own repository. Validating a :class:`~simulator.scene.Scene` never opens a database: a scene that still holds a
+reference is refused, naming the field. :func:`resolve_references` looks the records up (newest version unless ``dye_version`` / ``solvent_version`` is given), resamples their spectra onto
 the scene's spectral grid by linear interpolation (zero outside the measured range), and writes them inline, so
 the validated scene, its hash and its JSON hold exactly what is simulated (the grid points plus the measured points
 inside the grid, so a coarse grid keeps the measured shape). ``records_used`` lists every record,
@@ -13,27 +15,22 @@ from __future__ import annotations
 
 import copy
 import math
+from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
+from pydantic_core import InitErrorDetails, PydanticCustomError
 
-SPECTRUM_KEYS = ("extinction", "emission")
+from spectra_db import SpectraError, SpectraRepository, resample
+from spectra_db.importers import relative_to_extinction
 
+from .scene import SPECTRUM_KEYS, Scene, SpectralGrid, has_references
+from .spectral import on_grid
 
-def has_references(data: dict) -> bool:
-    """Whether a raw scene dict names a dye or a solvent that still has to be looked up."""
-    medium = data.get("medium")
-    if not isinstance(medium, dict):
-        return False
-    if medium.get("solvent") is not None and medium.get("solvent_absorption_per_cm") is None:
-        return True
-    fls = medium.get("fluorophores")
-    return isinstance(fls, list) and any(
-        isinstance(f, dict) and f.get("dye") is not None and not all(k in f for k in SPECTRUM_KEYS) for f in fls)
+__all__ = ["has_references", "resolve_references", "validate_scene"]
 
 
 def _grid_points(data: dict) -> np.ndarray | None:
-    from .scene import SpectralGrid
-
     try:
         grid = SpectralGrid.model_validate(data.get("spectral_grid") or {})
     except ValueError:
@@ -43,28 +40,6 @@ def _grid_points(data: dict) -> np.ndarray | None:
     if isinstance(src, dict) and isinstance(src.get("wavelength_nm"), (int, float)):
         points.append(float(src["wavelength_nm"]))
     return np.unique(np.asarray(points, dtype=float))
-
-
-def _on_grid(wavelength_nm, values, points: np.ndarray, resample) -> tuple[np.ndarray, np.ndarray]:
-    """A measured spectrum restricted to the grid's range, zero outside its measured range.
-
-    The points are the grid's (bin centres, outer edges, a line source), the measured points that fall inside the
-    grid, and a zero just beyond each end of the measured range when the grid extends past it; the linear
-    interpolant through them equals the measured one inside the measured range (so a coarse grid keeps the
-    measured shape for the emission distribution) and zero outside, and its values at the grid points are the
-    linear interpolation of the measurement.
-    """
-    w = np.asarray(wavelength_nm, dtype=float)
-    lo, hi = points[0], points[-1]
-    eps = 1e-6  # nm: the step to zero at the end of the measured range
-    extra = [w[(w >= lo) & (w <= hi)]]
-    if w[0] - eps > lo:
-        extra.append([w[0] - eps])
-    if w[-1] + eps < hi:
-        extra.append([w[-1] + eps])
-    merged = np.unique(np.concatenate([points, *[np.asarray(x, dtype=float) for x in extra]]))
-    vals, _ = resample(w, values, merged)
-    return merged, vals
 
 
 def _reference_wavelength(data: dict, points: np.ndarray) -> float:
@@ -83,9 +58,6 @@ def resolve_references(data: dict, repository=None) -> dict:
         Naming the field: an unknown id or version, a variant that does not exist, or a value the record lacks
         (quantum yield, extinction scale) that the scene must supply.
     """
-    from spectra_db import SpectraError, SpectraRepository, resample
-    from spectra_db.importers import relative_to_extinction
-
     points = _grid_points(data)
     if points is None:
         return data
@@ -133,8 +105,8 @@ def resolve_references(data: dict, repository=None) -> dict:
         except SpectraError as exc:
             raise ValueError(f"{field}: '{dye}': {exc}") from None
         em_s = spectrum(rec.id, "emission", None, rec.version, f"{field}.emission")
-        ex_points, eps_grid = _on_grid(exc_s.wavelength_nm, eps, points, resample)
-        em_points, em_grid = _on_grid(em_s.wavelength_nm, em_s.values, points, resample)
+        ex_points, eps_grid = on_grid(exc_s.wavelength_nm, eps, points, resample)
+        em_points, em_grid = on_grid(em_s.wavelength_nm, em_s.values, points, resample)
         f.setdefault("name", rec.id)
         if f.get("quantum_yield") is None:
             f["quantum_yield"] = rec.quantum_yield
@@ -154,7 +126,7 @@ def resolve_references(data: dict, repository=None) -> dict:
         ab = spectrum(rec.id, "absorption", medium.get("solvent_absorption_variant"), rec.version,
                       "medium.solvent_absorption_per_cm")
         medium["solvent_absorption_variant"] = ab.variant
-        ab_points, mu = _on_grid(ab.wavelength_nm, ab.values, points, resample)
+        ab_points, mu = on_grid(ab.wavelength_nm, ab.values, points, resample)
         medium["solvent_absorption_per_cm"] = {"wavelength_nm": ab_points.tolist(), "values": mu.tolist()}
         geometry = data.get("geometry")
         if isinstance(geometry, dict) and geometry.get("n_medium") is None:
@@ -168,3 +140,23 @@ def resolve_references(data: dict, repository=None) -> dict:
             used[-1]["at_nm"] = at
     data["records_used"] = used
     return data
+
+
+def validate_scene(data: dict[str, Any], repository: SpectraRepository | None = None) -> Scene:
+    """Resolve the dye and solvent references of the raw scene ``data`` (with ``repository``, default the
+    configured spectra database; none is opened when the scene has no reference) and validate it.
+
+    Raises
+    ------
+    pydantic.ValidationError
+        The scene is invalid, or a reference cannot be resolved (the lookup's message names the field, as every
+        validation error does).
+    """
+    if has_references(data):
+        try:
+            data = resolve_references(data, repository)
+        except ValueError as exc:
+            detail = InitErrorDetails(type=PydanticCustomError("value_error", "Value error, {error}",
+                                                               {"error": str(exc)}), loc=(), input=data)
+            raise ValidationError.from_exception_data("Scene", [detail]) from None
+    return Scene.model_validate(data)

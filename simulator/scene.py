@@ -31,6 +31,8 @@ from typing import Annotated, Any, ClassVar, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator, model_validator
 
+from .spectral import integrate_bins
+
 MAX_COEFFICIENT_PER_CM = 1e8
 MAX_SPECTRUM_POINTS = 200_000
 WAVELENGTH_RANGE_NM = (100.0, 100_000.0)
@@ -41,6 +43,30 @@ CUVETTE_FACES = ("-x", "+x", "-y", "+y", "-z", "+z")
 ON_FACE_TOLERANCE_CM = 1e-9
 OUTSIDE_GRID_TOLERANCE = 1e-6
 """Largest fraction of a source or emission spectrum's area that may fall outside the spectral grid."""
+
+
+SPECTRUM_KEYS = ("extinction", "emission")
+"""The inline spectra of a fluorophore; one named by ``dye`` without them is a reference still to be resolved."""
+
+
+def has_references(data: dict) -> bool:
+    """Whether a raw scene dict names a dye or a solvent that still has to be looked up."""
+    return first_reference(data) is not None
+
+
+def first_reference(data: dict) -> tuple[str, str] | None:
+    """The field and id of the first unresolved dye or solvent reference of a raw scene dict, or None."""
+    medium = data.get("medium")
+    if not isinstance(medium, dict):
+        return None
+    fls = medium.get("fluorophores")
+    if isinstance(fls, list):
+        for i, f in enumerate(fls):
+            if isinstance(f, dict) and f.get("dye") is not None and not all(k in f for k in SPECTRUM_KEYS):
+                return f"medium.fluorophores.{i}.dye", str(f["dye"])
+    if medium.get("solvent") is not None and medium.get("solvent_absorption_per_cm") is None:
+        return "medium.solvent", str(medium["solvent"])
+    return None
 
 
 class StrictModel(BaseModel):
@@ -453,51 +479,6 @@ class SpectralGrid(StrictModel):
         return i if 0 <= i < self.n_bins else None
 
 
-def integrate_bins(xp: list[float], fp: list[float], edges: np.ndarray, *, times_x: bool = False
-                   ) -> tuple[np.ndarray, float]:
-    """Integrate the piecewise-linear interpolant of ``(xp, fp)`` (zero outside) over each bin.
-
-    Parameters
-    ----------
-    xp, fp : sequence of float
-        Tabulated abscissae (strictly increasing) and values.
-    edges : ndarray
-        Bin edges, increasing.
-    times_x : bool
-        Integrate ``f(x) * x`` instead of ``f(x)`` (exactly: the integrand is quadratic on each segment); used to
-        turn a spectral power distribution into photons per bin.
-
-    Returns
-    -------
-    per_bin : ndarray
-        Integral over each bin, ``len(edges) - 1`` values.
-    total : float
-        Integral over the whole tabulated range.
-    """
-    x = np.asarray(xp, dtype=float)
-    f = np.asarray(fp, dtype=float)
-    slope_all = np.diff(f) / np.diff(x)
-
-    def segment(i: np.ndarray, dx: np.ndarray) -> np.ndarray:
-        # integral over [x_i, x_i + dx] of f_i + s t (times x_i + t when times_x)
-        fi, si = f[i], slope_all[i]
-        if not times_x:
-            return fi * dx + 0.5 * si * dx * dx
-        xi = x[i]
-        return fi * xi * dx + 0.5 * (fi + si * xi) * dx * dx + si * dx**3 / 3.0
-
-    seg = np.arange(len(x) - 1)
-    cum = np.concatenate(([0.0], np.cumsum(segment(seg, np.diff(x)))))
-
-    def antiderivative(e: np.ndarray) -> np.ndarray:
-        e = np.clip(e, x[0], x[-1])
-        i = np.clip(np.searchsorted(x, e, side="right") - 1, 0, len(x) - 2)
-        return cum[i] + segment(i, e - x[i])
-
-    big = antiderivative(np.asarray(edges, dtype=float))
-    return np.diff(big), float(cum[-1])
-
-
 class Target(StrictModel):
     """Which signal ``target_relative_error`` applies to (see :mod:`simulator.stopping`)."""
 
@@ -552,11 +533,13 @@ class Scene(StrictModel):
     # ------------------------------------------------------------------ cross-field checks
     @model_validator(mode="before")
     @classmethod
-    def _resolve_references(cls, data):
-        from .resolve import has_references, resolve_references
-
+    def _refuse_references(cls, data):
+        # validation never opens a database: references are resolved before it (simulator.resolve)
         if isinstance(data, dict) and has_references(data):
-            return resolve_references(data)
+            field, ref = first_reference(data)
+            raise ValueError(f"{field}: '{ref}' names a spectra-database record that has not been looked up; "
+                             "load the scene with simulator.load_scene (or simulator.resolve.validate_scene), "
+                             "which resolves it, instead of validating the Scene model directly")
         return data
 
     @model_validator(mode="after")

@@ -293,7 +293,7 @@ def test_weighted_kernel_meets_every_closed_form():
     n_ph = 100_000
     for tau in (2.0, 1e-6, 10.0):
         res = _slab(tau / 0.5, 0.5, 1.0, n_ph, seed=201, shortcuts=True)
-        assert res.plan.kernel == "weighted_elastic"
+        assert res.plan.kernel == "weighted"
         _check_conservation(res)
         assert res.ledger["T_unscattered"] == pytest.approx(math.exp(-tau), rel=1e-12)
         assert res.ledger["absorbed"] == pytest.approx(-math.expm1(-tau), rel=1e-9)

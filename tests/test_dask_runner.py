@@ -100,7 +100,7 @@ def test_weighted_elastic_run_is_bit_identical_on_the_cluster(client):
     scene = {**SCENES["cuvette_lamp_dye_qy0"], "photons": 20_000, "chunk_photons": 1000}
     local = simulate(scene)
     remote = simulate(scene, runner=client)
-    assert local.plan.kernel == remote.plan.kernel == "weighted_elastic"
+    assert local.plan.kernel == remote.plan.kernel == "weighted"
     assert _payload(remote) == _payload(local)
 
 

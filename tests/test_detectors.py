@@ -291,7 +291,7 @@ def test_slab_whole_face_detectors_equal_ledger(name):
 
 
 def test_slab_whole_face_detectors_equal_ledger_weighted_kernel():
-    """The same identities on the weighted elastic kernel (simulator/kernels/elastic.py), where every packet adds its
+    """The same identities on the weighted elastic kernel (simulator/kernels/weighted.py), where every packet adds its
     weight: whole faces equal the ledger's escapes to rounding, and the ledger closes with the roulette entry."""
     n = 20_000
     scene = {**SLAB_IDENTITY_SCENES["scattering_slab"],
@@ -303,7 +303,7 @@ def test_slab_whole_face_detectors_equal_ledger_weighted_kernel():
              "spectral_grid": {"start_nm": 400.0, "stop_nm": 700.0, "step_nm": 5.0}, "photons": n, "seed": 4,
              "elastic_kernel": "weighted"}
     r = simulate(scene)
-    assert r.plan.kernel == "weighted_elastic"
+    assert r.plan.kernel == "weighted"
     led = r.ledger
     top, bottom = r.detectors["top"].total, r.detectors["bottom"].total
     assert top == pytest.approx(led["R_specular"] + led["R_diffuse"], rel=1e-12)

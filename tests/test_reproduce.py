@@ -11,9 +11,9 @@ import pytest
 from PIL import Image
 from typer.testing import CliRunner
 
+from simulator.api import load_scene
 from simulator.cli import app
 from simulator.reproduce import abdellah2017 as A
-from simulator.scene import Scene
 
 SUMMARY_KEYS = {"paper", "quality", "estimator", "wall_time_s", "machine", "setup", "scattering", "extinction_tails",
                 "energy_test", "spectral_agreement", "figure2", "cases", "warnings"}
@@ -83,7 +83,7 @@ def test_scenes_validate_and_use_the_database_records():
     cases = A.build_cases(A.TEST_QUALITY)
     assert len({c.scene["seed"] for c in cases}) == len(cases)
     for c in cases:
-        scene = Scene.model_validate(c.scene)
+        scene = load_scene(c.scene)
         f = scene.medium.fluorophores[0]
         assert f.dye == c.dye and f.concentration_M == c.concentration_M
         assert scene.source.wavelength_nm == A.DYES[c.dye]["excitation_nm"]
@@ -109,7 +109,7 @@ def test_mcherry_extinction_tail_is_continuous_and_decays():
     assert t["end_nm"] == 650.0 and 3.0 < t["tau_nm"] < 15.0
     e = np.asarray(t["per_M_per_cm"])
     assert np.all(np.diff(e) < 0) and e[0] < t["epsilon_end_per_M_per_cm"] < 1.2 * e[0]
-    scene = Scene.model_validate(A.scene_for("mcherry", 0.06, 10, 0, pixels=None))
+    scene = load_scene(A.scene_for("mcherry", 0.06, 10, 0, pixels=None))
     mu = scene.medium.absorption_per_cm.at(np.array([600.0, 650.0, 660.0]))
     expected_660 = math.log(10.0) * 0.06 * t["epsilon_end_per_M_per_cm"] * math.exp(-10.0 / t["tau_nm"])
     assert mu[0] == 0.0 and mu[1] == 0.0 and math.isclose(mu[2], expected_660, rel_tol=1e-3)

@@ -28,9 +28,10 @@ import pytest
 from pydantic import ValidationError
 from scipy import stats
 
-from simulator import simulate
+from simulator import load_scene, simulate
 from simulator.lower import medium_coefficients
-from simulator.scene import Scene, integrate_bins
+from simulator.scene import Scene
+from simulator.spectral import integrate_bins
 from spectra_db import SpectraRepository, get_engine
 from spectra_db.importers import read_csv
 from spectra_db.schemas import RecordCreate, SpectrumCreate
@@ -62,7 +63,7 @@ def _egfp_scene(concentration_M: float = 1e-6, photons: int = 20_000, seed: int 
 
 def _inline(scene: dict) -> dict:
     """The resolved scene with every spectrum inline and no database reference left."""
-    data = Scene.model_validate(scene).model_dump()
+    data = load_scene(scene).model_dump()
     data.pop("records_used")
     for f in data["medium"]["fluorophores"]:
         f.pop("dye")
@@ -78,7 +79,7 @@ def test_dye_by_id_is_bit_identical_to_the_inline_scene():
     by_id = _egfp_scene()
     inline = _inline(by_id)
     assert "dye" not in inline["medium"]["fluorophores"][0]
-    s_inline = Scene.model_validate(inline)
+    s_inline = load_scene(inline)
     assert s_inline.records_used == [] and s_inline.medium.fluorophores[0].dye is None
 
     a = simulate(by_id)
@@ -106,7 +107,7 @@ def test_dye_by_id_is_bit_identical_to_the_inline_scene():
 
 
 def test_egfp_inline_spectra_are_the_scaled_database_spectra():
-    scene = Scene.model_validate(_egfp_scene())
+    scene = load_scene(_egfp_scene())
     f = scene.medium.fluorophores[0]
     assert f.name == "egfp" and f.dye_version == 1 and f.quantum_yield == EGFP_QY
     w = np.asarray(f.extinction.wavelength_nm)
@@ -140,12 +141,12 @@ def test_quantum_yield_override_sets_the_fluorescence_yield():
         ratio = t.emitted / t.absorbed
         sd = math.sqrt(expected * (1 - expected) / n_abs)
         assert abs(ratio - expected) < 4 * sd, (qy, ratio, sd)
-        assert Scene.model_validate(scene).medium.fluorophores[0].quantum_yield == expected
+        assert load_scene(scene).medium.fluorophores[0].quantum_yield == expected
 
 
 def test_extinction_override_scales_the_extinction():
-    default = np.asarray(Scene.model_validate(_egfp_scene()).medium.fluorophores[0].extinction.per_M_per_cm)
-    s = Scene.model_validate(_egfp_scene(extinction_peak_per_M_per_cm=30000.0))
+    default = np.asarray(load_scene(_egfp_scene()).medium.fluorophores[0].extinction.per_M_per_cm)
+    s = load_scene(_egfp_scene(extinction_peak_per_M_per_cm=30000.0))
     f = s.medium.fluorophores[0]
     assert f.extinction_peak_per_M_per_cm == 30000.0
     eps = np.asarray(f.extinction.per_M_per_cm)
@@ -162,8 +163,8 @@ def test_extinction_override_scales_the_extinction():
     scaled = copy.deepcopy(base)
     scaled["medium"] = {"fluorophores": [{"dye": "fluorescein_ethanol", "concentration_M": 1e-6,
                                           "extinction_peak_per_M_per_cm": 80000.0}]}
-    e0 = np.asarray(Scene.model_validate(plain).medium.fluorophores[0].extinction.per_M_per_cm)
-    e1 = np.asarray(Scene.model_validate(scaled).medium.fluorophores[0].extinction.per_M_per_cm)
+    e0 = np.asarray(load_scene(plain).medium.fluorophores[0].extinction.per_M_per_cm)
+    e1 = np.asarray(load_scene(scaled).medium.fluorophores[0].extinction.per_M_per_cm)
     ext_w, ext_v = _csv("fluorescein_basic_ethanol_photochemcad_molar_extinction.csv")
     at_peak = float(np.interp(500.25, ext_w, ext_v))
     assert at_peak == 92302.0
@@ -176,13 +177,13 @@ def test_dye_lacking_qy_or_extinction_fails_naming_the_value():
     scene["spectral_grid"] = {"start_nm": 600.0, "stop_nm": 820.0, "step_nm": 1.0}
     scene["medium"]["fluorophores"] = [{"dye": "cy5", "concentration_M": 1e-7}]
     with pytest.raises(ValidationError) as info:
-        Scene.model_validate(scene)
+        load_scene(scene)
     msg = _message(info)
     assert "medium.fluorophores.0" in msg and "quantum_yield" in msg and "cy5" in msg
 
     scene["medium"]["fluorophores"] = [{"dye": "cy5", "concentration_M": 1e-7, "quantum_yield": 0.27}]
     with pytest.raises(ValidationError) as info:
-        Scene.model_validate(scene)
+        load_scene(scene)
     msg = _message(info)
     assert "medium.fluorophores.0" in msg and "extinction_peak_per_M_per_cm" in msg and "cy5" in msg
 
@@ -190,7 +191,7 @@ def test_dye_lacking_qy_or_extinction_fails_naming_the_value():
     # a point of this 1 nm grid) takes the value
     scene["medium"]["fluorophores"] = [{"dye": "cy5", "concentration_M": 1e-7, "quantum_yield": 0.27,
                                         "extinction_peak_per_M_per_cm": 250000.0}]
-    f = Scene.model_validate(scene).medium.fluorophores[0]
+    f = load_scene(scene).medium.fluorophores[0]
     assert f.quantum_yield == 0.27
     assert max(f.extinction.per_M_per_cm) == pytest.approx(250000.0, rel=1e-12)
 
@@ -200,18 +201,18 @@ def test_unknown_dye_and_missing_version_fail_clearly():
     scene["medium"]["fluorophores"] = [{"dye": "egfp", "concentration_M": 1e-6},
                                        {"dye": "no_such_dye", "concentration_M": 1e-6}]
     with pytest.raises(ValidationError) as info:
-        Scene.model_validate(scene)
+        load_scene(scene)
     msg = _message(info)
     assert "medium.fluorophores.1.dye" in msg and "no_such_dye" in msg
     for known in ("egfp", "mcherry", "cy5", "fluorescein_naoh"):
         assert known in msg, known
 
     with pytest.raises(ValidationError) as info:
-        Scene.model_validate(_egfp_scene(dye_version=99))
+        load_scene(_egfp_scene(dye_version=99))
     msg = _message(info)
     assert "medium.fluorophores.0.dye" in msg and "99" in msg and "egfp" in msg and "[1]" in msg
     # the stored version resolves
-    assert Scene.model_validate(_egfp_scene(dye_version=1)).medium.fluorophores[0].dye_version == 1
+    assert load_scene(_egfp_scene(dye_version=1)).medium.fluorophores[0].dye_version == 1
 
 
 # --------------------------------------------------------------------------------------------- solvent by id
@@ -237,7 +238,7 @@ def test_water_adds_pope_fry_absorption_and_refractive_index():
     ref_500 = float(np.interp(500.0, pf_w, pf_v))
     assert ref_500 == pytest.approx(2.04e-4, abs=1e-12)  # the Pope & Fry value at 500 nm
 
-    s = Scene.model_validate(_water_scene())
+    s = load_scene(_water_scene())
     assert s.medium.solvent_absorption_variant == "pope_fry_1997"
     assert s.medium.solvent_version == 1
     assert _mu_a_at(s, 500.0) == pytest.approx(ref_500, rel=1e-12)
@@ -248,10 +249,10 @@ def test_water_adds_pope_fry_absorption_and_refractive_index():
     assert [r.get("at_nm") for r in s.records_used if r["role"] == "refractive_index"] == [500.0]
 
     # an explicit absorption is added to the solvent's
-    s2 = Scene.model_validate(_water_scene(absorption_per_cm=0.05))
+    s2 = load_scene(_water_scene(absorption_per_cm=0.05))
     assert _mu_a_at(s2, 500.0) == pytest.approx(0.05 + ref_500, rel=1e-12)
     # at another source wavelength the index follows it
-    s3 = Scene.model_validate(_water_scene(600.0))
+    s3 = load_scene(_water_scene(600.0))
     assert abs(s3.geometry.n_medium - float(np.interp(600.0, n_w, n_v))) < 1e-6
     assert _mu_a_at(s3, 600.0) == pytest.approx(float(np.interp(600.0, pf_w, pf_v)), rel=1e-12)
 
@@ -259,29 +260,29 @@ def test_water_adds_pope_fry_absorption_and_refractive_index():
 def test_water_keeps_an_explicit_refractive_index():
     scene = _water_scene()
     scene["geometry"]["n_medium"] = 1.4
-    s = Scene.model_validate(scene)
+    s = load_scene(scene)
     assert s.geometry.n_medium == 1.4
     assert {r["role"] for r in s.records_used} == {"absorption"}
 
 
 def test_water_absorption_variant_selection():
     bu_w, bu_v = _csv("water_absorption_buiteveld_1994.csv")
-    s = Scene.model_validate(_water_scene(solvent_absorption_variant="buiteveld_1994"))
+    s = load_scene(_water_scene(solvent_absorption_variant="buiteveld_1994"))
     assert s.medium.solvent_absorption_variant == "buiteveld_1994"
     assert _mu_a_at(s, 500.0) == pytest.approx(float(np.interp(500.0, bu_w, bu_v)), rel=1e-12)
     assert [r["variant"] for r in s.records_used if r["role"] == "absorption"] == ["buiteveld_1994"]
 
     with pytest.raises(ValidationError) as info:
-        Scene.model_validate(_water_scene(solvent_absorption_variant="no_such_variant"))
+        load_scene(_water_scene(solvent_absorption_variant="no_such_variant"))
     msg = _message(info)
     assert "no_such_variant" in msg and "water" in msg
     assert "pope_fry_1997" in msg and "buiteveld_1994" in msg  # it lists the variants there are
 
     with pytest.raises(ValidationError) as info:
-        Scene.model_validate(_water_scene(solvent="egfp"))
+        load_scene(_water_scene(solvent="egfp"))
     assert "medium.solvent" in _message(info) and "not a solvent" in _message(info)
     with pytest.raises(ValidationError) as info:
-        Scene.model_validate(_water_scene(solvent="no_such_solvent"))
+        load_scene(_water_scene(solvent="no_such_solvent"))
     assert "medium.solvent" in _message(info) and "no_such_solvent" in _message(info)
 
 
@@ -363,7 +364,7 @@ def test_a_user_fluorophore_imported_from_csv_simulates_its_emission_spectrum(tm
     p_abs = 1.0 - 10.0 ** (-eps_488 * conc * 1.0)
     # reabsorption of fluorescence adds absorption events; bound: QY p_abs (1 - 10^-(<eps>_em c sqrt(3) cm)),
     # <eps>_em the emission-weighted extinction and sqrt(3) cm the longest path in the cube
-    s = Scene.model_validate(scene)
+    s = load_scene(scene)
     grid = s.spectral_grid
     mass, _ = integrate_bins(em.wavelength_nm, em.values, grid.edges_nm)
     p_bin = mass / mass.sum()
@@ -469,6 +470,6 @@ def test_a_user_dye_whose_peak_wavelength_is_outside_its_excitation_fails_naming
              "source": {"kind": "pencil", "wavelength_nm": 450.0},
              "spectral_grid": {"start_nm": 400.0, "stop_nm": 650.0, "step_nm": 1.0}}
     with pytest.raises(ValidationError) as info:
-        Scene.model_validate(scene)
+        load_scene(scene)
     msg = _message(info)
     assert "medium.fluorophores.0" in msg and "600" in msg

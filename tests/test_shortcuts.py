@@ -79,7 +79,7 @@ def test_weighted_elastic_kernel_meets_the_analog_model(name):
     scene = SCENES[name]
     full = simulate({**scene, "shortcuts": False}, photons=100_000, seed=11)
     fast = simulate(scene, photons=100_000, seed=12)
-    assert full.plan.kernel == "analog" and fast.plan.kernel == "weighted_elastic"
+    assert full.plan.kernel == "analog" and fast.plan.kernel == "weighted"
     for k in KEYS:
         _agree(full.ledger[k], full.ledger_stderr[k], fast.ledger[k], fast.ledger_stderr[k], f"ledger {k}")
         _agree(full.energy_ledger[k], full.energy_ledger_stderr[k], fast.energy_ledger[k],
@@ -100,7 +100,7 @@ def test_weighted_elastic_kernel_meets_the_analog_model(name):
 
 def test_weighted_kernel_meets_van_de_hulst():
     r = simulate({**MCML, **WEIGHTED}, photons=200_000, seed=3)
-    assert r.plan.kernel == "weighted_elastic"
+    assert r.plan.kernel == "weighted"
     for det, ref in (("R", 0.09739), ("T", 0.66096)):
         d = r.detectors[det]
         assert abs(d.total - ref) <= N_SIGMA * d.total_stderr + 5e-6, (det, d.total, d.total_stderr, ref)
@@ -118,7 +118,7 @@ def test_clear_index_matched_slab_is_exact_beer_lambert(mu_a_d):
              "spectral_grid": {"start_nm": 500, "stop_nm": 500, "step_nm": 1}, "photons": 1000}
     r = simulate(scene)
     expected = math.exp(-mu_a_d)
-    assert r.plan.kernel == "weighted_elastic"
+    assert r.plan.kernel == "weighted"
     rounding = 2 * math.sqrt(np.finfo(float).eps)
     assert r.detectors["T"].total == pytest.approx(expected, rel=1e-12)
     assert r.detectors["T"].total_stderr <= rounding * expected
@@ -189,10 +189,10 @@ def test_plan_reports_the_kernel_and_why():
     r = simulate(MCML, photons=2000)  # auto, scattering: analog, and the plan says why
     assert r.plan.kernel == "analog" and "the medium scatters" in reason(r) and r.ledger["roulette"] == 0.0
     r = simulate({**MCML, **WEIGHTED}, photons=2000)
-    assert r.plan.kernel == "weighted_elastic" and any("weighted elastic" in s for s in r.plan.shortcuts)
+    assert r.plan.kernel == "weighted" and any("weighted elastic" in s for s in r.plan.shortcuts)
     clear = {**MCML, "medium": {"absorption_per_cm": 10.0}}
     r = simulate(clear, photons=2000)
-    assert r.plan.kernel == "weighted_elastic" and "nothing fluoresces" in r.plan.shortcuts[0]
+    assert r.plan.kernel == "weighted" and "nothing fluoresces" in r.plan.shortcuts[0]
     r = simulate({**clear, "elastic_kernel": "analog"}, photons=2000)
     assert r.plan.kernel == "analog" and "the scene's choice" in reason(r)
     # fluorescence needs the analog kernel whatever elastic_kernel says

@@ -38,7 +38,7 @@ def test_target_is_reached_without_running_much_longer_than_needed():
     assert d.total_stderr / d.total == pytest.approx(s.relative_error, rel=1e-12)
     # the weighted elastic kernel has a smaller variance per photon: it stops sooner
     w = simulate({**MCML, "target_relative_error": 0.01, "elastic_kernel": "weighted"}, seed=1)
-    assert w.plan.kernel == "weighted_elastic" and w.stopping.reason == "target_reached"
+    assert w.plan.kernel == "weighted" and w.stopping.reason == "target_reached"
     assert w.stopping.relative_error <= 0.01 and w.stopping.photons < s.photons
 
 

@@ -39,7 +39,8 @@ from pydantic import (
     model_validator,
 )
 
-from ..scene import Scene
+from ..resolve import resolve_references
+from ..scene import Scene, has_references
 from .scenepath import PathError, canonical, resolve_path, with_values
 
 NORMAL_BOX_SD = 4.0
@@ -448,4 +449,9 @@ def load_spec(source: str | Path | dict[str, Any] | CalibrationSpec) -> Calibrat
             raise SpecError(f"scene: cannot read scene file {str(scene_path)!r}: {exc.strerror or exc}") from None
         except json.JSONDecodeError as exc:
             raise SpecError(f"scene: {scene_path} is not valid JSON: {exc.msg} at line {exc.lineno}") from None
+    if isinstance(data.get("scene"), dict) and has_references(data["scene"]):
+        try:
+            data["scene"] = resolve_references(data["scene"])
+        except ValueError as exc:
+            raise SpecError(f"scene.{exc}") from None
     return CalibrationSpec.model_validate(data)

@@ -1,1 +1,38 @@
-"""Estimators: one per file. ``forward`` traces photons from the light to the detectors."""
+"""Estimators: one per file, and the table that maps a scene's estimator and the planner's kernel to them.
+
+``forward`` traces photons from the light to the detectors, on the analog kernel (:mod:`.forward`: every
+quantity, fluorescence included) or, where nothing fluoresces, on the weighted kernel (:mod:`.weighted`:
+absorption carried as weight); ``path_fluorescence`` (:mod:`.path_fluorescence`, Abdellah et al. 2017) estimates
+the detected single-event fluorescence from detector-side paths and a light-side complement. :mod:`.driver` is
+the chunk loop they share.
+
+Adding an estimator is one module with a ``run(scene, ki, **run_options) -> tally`` and a
+``result_fields(scene, ki, tally) -> dict`` (the :class:`~simulator.result.SimulationResult` fields, with
+``photons``, ``chunks`` and the estimator's ``warnings``), and one entry in :data:`ESTIMATORS`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from . import forward, path_fluorescence, weighted
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """How a scene runs: its tally (``run``) and the result fields the tally gives (``result_fields``)."""
+
+    run: Callable[..., Any]
+    result_fields: Callable[[Any, Any, Any], dict]
+
+
+ESTIMATORS: dict[tuple[str, str], Estimator] = {
+    ("forward", "analog"): Estimator(forward.run, forward.result_fields),
+    ("forward", "weighted"): Estimator(weighted.run, weighted.result_fields),
+    ("path_fluorescence", "analog"): Estimator(path_fluorescence.run, path_fluorescence.result_fields),
+}
+"""``(scene.estimator, plan.kernel)`` -> :class:`Estimator`."""
+
+__all__ = ["ESTIMATORS", "Estimator"]

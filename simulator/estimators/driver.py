@@ -24,6 +24,19 @@ BATCH_SECONDS = 1.0
 MAX_BATCH_BYTES = 64 * 2**20
 """Cap on the per-chunk tallies one kernel call may allocate."""
 
+Progress = Callable[[int, int], None]
+"""Callback ``progress(photons_done, photons_total)``, called after every batch of chunks."""
+
+
+def truncation_warnings(scene, tally) -> list[str]:
+    """The warning of a forward run some of whose photons were truncated (none when none were)."""
+    trunc = tally.truncated
+    if not trunc:
+        return []
+    return [f"{trunc} of {tally.photons} photons were truncated (more than {scene.max_interactions_per_photon} "
+            "interactions, trapped by total internal reflection, or travelling parallel to an infinite slab); "
+            "they are in ledger['truncated']"]
+
 
 def chunk_range(first: int, end: int, photons: int, chunk_photons: int) -> np.ndarray:
     """Sizes of chunks ``first .. end - 1`` of a run of ``photons`` in chunks of ``chunk_photons``."""

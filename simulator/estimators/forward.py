@@ -1,4 +1,11 @@
-"""The forward (analog photon-tracing) estimator: drives the chunk-parallel kernel and accumulates tallies.
+"""The forward estimator on the analog kernel: drives the chunk-parallel kernel, accumulates tallies, and turns
+them into ledgers, detector spectra and fluorophore tallies with standard errors.
+
+Standard errors: every photon ends in exactly one ledger category and adds at most one count to a detector bin,
+so counts are multinomial and the standard error of a fraction ``p = k / N`` is ``sqrt(p (1 - p) / (N - 1))`` (at
+``k = 0`` it is reported as 0: no count was seen). Energy fractions are ratios of per-photon sums,
+``R = sum(x) / sum(e0)`` (``e0`` the launched photon energy), with the delta-method error
+``sqrt(sum((x - R e0)^2)) / sum(e0)`` (exact for a line source, where ``e0`` is constant).
 
 Chunks are run in batches (so progress can be reported and a run cancelled between batches); the kernel's
 per-chunk tallies are added in chunk order, so the result does not depend on the batch size or thread count.
@@ -7,21 +14,92 @@ per-chunk tallies are added in chunk order, so the result does not depend on the
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..camera import camera_results
+from ..kernels import codes as kc
+from ..kernels.camera import add_camera_events
 from ..kernels.transport import run_chunks
 from ..lower import KernelInputs
-from ..result import Tally, binomial_stderr
+from ..result import LEDGER_KEYS, DetectorSpectrum, FluorophoreTally
 from ..runners import Runner
+from ..stats import binomial_stderr, energy_fractions, mean_stderr
 from ..stopping import StoppingRule
-from .driver import BATCH_SECONDS, MAX_BATCH_BYTES, run_photon_chunks
+from .driver import BATCH_SECONDS, MAX_BATCH_BYTES, Progress, run_photon_chunks, truncation_warnings
 
-Progress = Callable[[int, int], None]
-"""Callback ``progress(photons_done, photons_total)``, called after every batch of chunks."""
+__all__ = ["BATCH_SECONDS", "MAX_BATCH_BYTES", "Progress", "Tally", "result_fields", "run", "run_forward"]
 
-__all__ = ["BATCH_SECONDS", "MAX_BATCH_BYTES", "Progress", "run_forward"]
+
+@dataclass
+class Tally:
+    """Raw forward-estimator tallies, accumulated chunk by chunk in chunk order (bit-reproducible)."""
+
+    n_detectors: int
+    n_bins: int
+    n_fluorophores: int
+    camera_cells: int = 0
+    """Cells (pixels x bands, all cameras) of the camera images; ``cam_image`` holds 2 counts per cell."""
+    photons: int = 0
+    chunks: int = 0
+    fates: np.ndarray = field(init=False)
+    energy: np.ndarray = field(init=False)
+    energy_sq: np.ndarray = field(init=False)
+    energy_xy: np.ndarray = field(init=False)
+    launched: np.ndarray = field(init=False)
+    det_count: np.ndarray = field(init=False)
+    det_fluor: np.ndarray = field(init=False)
+    fl_abs: np.ndarray = field(init=False)
+    fl_emit: np.ndarray = field(init=False)
+    fl_sq: np.ndarray = field(init=False)
+    work: np.ndarray = field(init=False)
+    stopping: dict | None = None
+    cam_image: np.ndarray = field(init=False)
+    """Camera counts by code ``2 * cell + fluoresced`` (int64, ``2 * camera_cells``)."""
+
+    def __post_init__(self) -> None:
+        nd, nb, nf = self.n_detectors, self.n_bins, self.n_fluorophores
+        self.fates = np.zeros(kc.N_FATES + 1, dtype=np.int64)
+        self.energy = np.zeros(kc.N_ENERGY)
+        self.energy_sq = np.zeros(kc.N_ENERGY)
+        self.energy_xy = np.zeros(kc.N_ENERGY)
+        self.launched = np.zeros(2)
+        self.det_count = np.zeros((nd, nb), dtype=np.int64)
+        self.det_fluor = np.zeros((nd, max(nf, 1), nb), dtype=np.int64)
+        self.fl_abs = np.zeros(nf, dtype=np.int64)
+        self.fl_emit = np.zeros(nf, dtype=np.int64)
+        self.fl_sq = np.zeros((2, nf), dtype=np.int64)
+        self.work = np.zeros(kc.N_WORK, dtype=np.int64)
+        self.cam_image = np.zeros(2 * self.camera_cells, dtype=np.int64)
+
+    @property
+    def truncated(self) -> int:
+        """Photons ended as truncated (work bounds)."""
+        return int(self.fates[kc.TRUNCATED])
+
+    def add_chunks(self, raw: tuple, n_photons: np.ndarray) -> None:
+        """Add the per-chunk output of :func:`~simulator.kernels.transport.run_chunks`.
+
+        Integer tallies are exact in any order and are summed at once; float tallies are added one chunk at a
+        time, in chunk order, so that their rounding does not depend on how chunks were batched.
+        """
+        fates, energy, energy_sq, energy_xy, launched, det_count, det_fluor, fl_abs, fl_emit, fl_sq, work = raw[:11]
+        if self.camera_cells:
+            add_camera_events(self.cam_image, raw[11], raw[12])
+        for total, part in ((self.fates, fates), (self.det_count, det_count), (self.det_fluor, det_fluor),
+                            (self.fl_abs, fl_abs), (self.fl_emit, fl_emit), (self.fl_sq, fl_sq),
+                            (self.work, work)):
+            total += part.sum(axis=0)
+        for c in range(fates.shape[0]):
+            self.energy += energy[c]
+            self.energy_sq += energy_sq[c]
+            self.energy_xy += energy_xy[c]
+            self.launched += launched[c]
+        self.photons += int(np.sum(n_photons))
+        self.chunks += int(fates.shape[0])
+
+
 
 
 def forward_error(tally: Tally, rule: StoppingRule | None) -> float:
@@ -67,3 +145,91 @@ def run_forward(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int
                       threads=threads, bytes_per_chunk=bytes_per_chunk, error=lambda: forward_error(tally, rule),
                       rule=rule, batch_chunks=batch_chunks, progress=progress, runner=runner)
     return tally
+
+
+def ledgers(t: Tally) -> tuple[dict, dict, dict, dict]:
+    """Photon and energy ledgers with standard errors."""
+    n = t.photons
+    frac = t.fates[: kc.N_FATES] / n
+    err = binomial_stderr(t.fates[: kc.N_FATES], n)
+    ledger = {k: float(v) for k, v in zip(LEDGER_KEYS, frac)}
+    ledger_se = {k: float(v) for k, v in zip(LEDGER_KEYS, err)}
+    ledger["roulette"] = 0.0
+    ledger_se["roulette"] = 0.0
+    ledger["fluorescence_escaped"] = float(t.fates[kc.N_FATES] / n)
+    ledger_se["fluorescence_escaped"] = float(binomial_stderr(t.fates[kc.N_FATES], n))
+
+    ratio, eerr = energy_fractions(t.energy, t.energy_sq, t.energy_xy, t.launched, n)
+    names = (*LEDGER_KEYS, "stokes_loss", "fluorescence_escaped")
+    energy = {k: float(v) for k, v in zip(names, ratio)}
+    energy_se = {k: float(v) for k, v in zip(names, eerr)}
+    energy["roulette"] = 0.0
+    energy_se["roulette"] = 0.0
+    return ledger, ledger_se, energy, energy_se
+
+
+def detector_spectra(t: Tally, names: list[str], centres_nm: np.ndarray, step_nm: float,
+                     fluorophores: list[str] = ()) -> dict:
+    """Per-detector spectra in photons per nm per launched photon."""
+    n = t.photons
+    out = {}
+    for k, name in enumerate(names):
+        c = t.det_count[k]
+        f = t.det_fluor[k].sum(axis=0)
+        out[name] = DetectorSpectrum(
+            wavelength_nm=[float(x) for x in centres_nm],
+            photons_per_nm=(c / n / step_nm).tolist(),
+            photons_per_nm_stderr=(binomial_stderr(c, n) / step_nm).tolist(),
+            fluorescence_photons_per_nm=(f / n / step_nm).tolist(),
+            fluorescence_photons_per_nm_stderr=(binomial_stderr(f, n) / step_nm).tolist(),
+            total=float(c.sum() / n),
+            total_stderr=float(binomial_stderr(c.sum(), n)),
+            fluorescence_total=float(f.sum() / n),
+            fluorescence_total_stderr=float(binomial_stderr(f.sum(), n)),
+            fluorescence_by_fluorophore={fl: (t.det_fluor[k, i] / n / step_nm).tolist()
+                                         for i, fl in enumerate(fluorophores)} if len(fluorophores) > 1 else {},
+        )
+    return out
+
+
+def fluorophore_tallies(t: Tally, names: list[str]) -> dict:
+    """Absorption and emission events per launched photon, per fluorophore."""
+    n = t.photons
+    out = {}
+    for i, name in enumerate(names):
+        out[name] = FluorophoreTally(
+            absorbed=float(t.fl_abs[i] / n),
+            absorbed_stderr=float(mean_stderr(t.fl_abs[i], t.fl_sq[0, i], n)),
+            emitted=float(t.fl_emit[i] / n),
+            emitted_stderr=float(mean_stderr(t.fl_emit[i], t.fl_sq[1, i], n)),
+        )
+    return out
+
+
+def work_per_photon(t: Tally) -> dict[str, float]:
+    """Mean interactions, scatterings and interface events per launched photon."""
+    n = t.photons
+    return {
+        "interactions_per_photon": float(t.work[kc.W_INTERACTIONS] / n),
+        "scatterings_per_photon": float(t.work[kc.W_SCATTERINGS] / n),
+        "interface_events_per_photon": float(t.work[kc.W_INTERFACES] / n),
+    }
+
+
+def run(scene, ki: KernelInputs, **kw) -> Tally:
+    """The registry's entry (:data:`simulator.estimators.ESTIMATORS`): :func:`run_forward` of the lowered scene."""
+    return run_forward(ki, **kw)
+
+
+def result_fields(scene, ki: KernelInputs, tally: Tally) -> dict:
+    """The :class:`~simulator.result.SimulationResult` fields of an analog forward tally (and ``photons``,
+    ``chunks`` for the provenance, ``warnings`` of the estimator's own)."""
+    centres, step = scene.spectral_grid.centres_nm, scene.spectral_grid.step_nm
+    names = [d.name for d in scene.face_detectors]
+    fluorophores = [f.name for f in scene.medium.fluorophores]
+    ledger, ledger_se, energy, energy_se = ledgers(tally)
+    return {"ledger": ledger, "ledger_stderr": ledger_se, "energy_ledger": energy, "energy_ledger_stderr": energy_se,
+            "detectors": detector_spectra(tally, names, centres, step, fluorophores),
+            "fluorophores": fluorophore_tallies(tally, fluorophores), "work": work_per_photon(tally),
+            "warnings": truncation_warnings(scene, tally), "cameras": camera_results(scene, ki, tally),
+            "photons": tally.photons, "chunks": tally.chunks}

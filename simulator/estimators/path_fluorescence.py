@@ -22,10 +22,14 @@ import numpy as np
 
 from ..kernels.path_fluorescence import run_path_chunks
 from ..lower import KernelInputs, emission_distributions, source_indices
+from ..result import DetectorSpectrum
 from ..runners import PER_CHUNK, Runner
 from ..stopping import StoppingRule
-from .driver import run_kernel
-from .forward import Progress
+from .driver import Progress, run_kernel
+
+PATH_NOTE = ("estimator 'path_fluorescence' estimates the detected single-event fluorescence only: photons_per_nm "
+             "is the fluorescence (elastic light is not estimated), and the ledgers and fluorophore tallies are "
+             "empty; run estimator 'forward' for them")
 
 TUBE_MEAN_FREE_PATHS = 1.0
 """Radius of the tube around each beam segment, in mean free paths at the excitation wavelength: a second
@@ -92,6 +96,25 @@ class PathTally:
             mt = s.sum(axis=1) / n
             total_var += np.maximum(tsq / n - mt * mt, 0.0) / max(n - 1, 1)
         return mean, var, total_var
+
+
+def path_detector_spectra(mean: np.ndarray, var: np.ndarray, total_var: np.ndarray, names: list[str],
+                          centres_nm: np.ndarray, step_nm: float) -> dict:
+    """Per-detector spectra of the path-fluorescence estimator (its estimates are weighted means: the standard
+    error of each bin, and of the band total, is the sample standard deviation of its paths over sqrt(N)).
+
+    The estimator estimates fluorescence only, so ``photons_per_nm`` equals ``fluorescence_photons_per_nm``."""
+    out = {}
+    for k, name in enumerate(names):
+        per_nm = (mean[k] / step_nm).tolist()
+        se = (np.sqrt(var[k]) / step_nm).tolist()
+        total = float(mean[k].sum())
+        total_se = float(np.sqrt(total_var[k]))
+        out[name] = DetectorSpectrum(
+            wavelength_nm=[float(x) for x in centres_nm], photons_per_nm=per_nm, photons_per_nm_stderr=se,
+            fluorescence_photons_per_nm=per_nm, fluorescence_photons_per_nm_stderr=se, total=total,
+            total_stderr=total_se, fluorescence_total=total, fluorescence_total_stderr=total_se)
+    return out
 
 
 def emission_sampling(ki: KernelInputs) -> tuple[np.ndarray, np.ndarray]:
@@ -180,3 +203,23 @@ def run_path_fluorescence(scene, ki: KernelInputs, *, photons: int, seed: int, c
                                 max_batch=64 * threads, error=lambda: path_error(tally, rule), rule=rule,
                                 progress=progress)
     return tally
+
+
+def run(scene, ki: KernelInputs, **kw) -> PathTally:
+    """The registry's entry (:data:`simulator.estimators.ESTIMATORS`): :func:`run_path_fluorescence`."""
+    return run_path_fluorescence(scene, ki, **kw)
+
+
+def result_fields(scene, ki: KernelInputs, tally: PathTally) -> dict:
+    """The :class:`~simulator.result.SimulationResult` fields of a path tally: detector spectra (fluorescence
+    only), the paths as ``photons``; no ledgers or fluorophore tallies (see :data:`PATH_NOTE`)."""
+    mean, var, total_var = tally.mean_and_variance()
+    paths = tally.adjoint_paths * ki.det_face.shape[0] + tally.light_paths
+    return {"ledger": {}, "ledger_stderr": {}, "energy_ledger": {}, "energy_ledger_stderr": {},
+            "detectors": path_detector_spectra(mean, var, total_var, [d.name for d in scene.face_detectors],
+                                               scene.spectral_grid.centres_nm, scene.spectral_grid.step_nm),
+            "fluorophores": {},
+            "work": {"detector_side_paths_per_detector": float(tally.adjoint_paths),
+                     "light_side_paths": float(tally.light_paths),
+                     "collisions_per_path": float(tally.work.sum() / max(paths, 1))},
+            "warnings": [PATH_NOTE], "photons": paths, "chunks": tally.chunks}

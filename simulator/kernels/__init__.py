@@ -11,8 +11,18 @@ rng
 sampling
     Pure sampling helpers that take uniform numbers ``u`` (free paths, Henyey-Greenstein, Fresnel,
     discrete CDFs, isotropic and disk sampling).
-geometry
-    Ray-box distances for the unified slab / cuvette geometry.
+codes
+    Photon fates, energy entries, work counters, regions and ledger keys (shared with the tallies).
+boxes
+    Ray-box distances, face snapping and Fresnel interfaces for the unified slab / cuvette geometry.
+detectors, camera
+    The face detector's acceptance test; camera events into an integer image.
+steps
+    Transport steps (launch, glass, leaving the medium) shared by the weighted and path kernels.
 transport
-    The forward photon-transport loop and its parallel chunk entry point.
+    The analog forward photon-transport loop and its parallel chunk entry point (:func:`transport.run_chunks`).
+weighted
+    The weighted forward kernel for scenes where nothing fluoresces (:func:`weighted.run_weighted_chunks`).
+path_fluorescence
+    The detector-side / light-side path kernels of the path-fluorescence estimator.
 """

@@ -25,6 +25,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .boxes import exit_distance, interface, sample_azimuth
+from .codes import REGION_MEDIUM, REGION_WALL
 from .detectors import detector_sees
 from .flags import JIT, JIT_PARALLEL
 from .rng import next_uniform
@@ -37,7 +39,6 @@ from .steps import (
     launch_source_photon,
     leave_medium,
 )
-from .transport import REGION_MEDIUM, REGION_WALL, _exit_distance, _interface, _sample_azimuth
 
 EV_COLLISION = 0
 EV_ESCAPED = 1
@@ -61,7 +62,7 @@ def _scatter(d, p_scatter, g, state):
     if u >= p_scatter:
         return False
     cos_t = sample_hg_cos(g, u / p_scatter)
-    cp, sp = _sample_azimuth(state)
+    cp, sp = sample_azimuth(state)
     d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
     return True
 
@@ -83,7 +84,7 @@ def _fly(ki, p, d, region, mu_t, state, max_streak):
     streak = 0
     while True:
         if region == REGION_MEDIUM:
-            t_b, axis = _exit_distance(p, d, ki.inner_lo, ki.inner_hi)
+            t_b, axis = exit_distance(p, d, ki.inner_lo, ki.inner_hi)
             s = -math.log(next_uniform(state)) / mu_t if mu_t > 0.0 else math.inf
             if s < t_b:
                 for a in range(3):
@@ -129,7 +130,7 @@ def _sample_beam(ki, mu_t_x, state, seg_p, seg_d, seg_len, seg_w):
     streak = 0
     while n < MAX_SEGMENTS and w > MIN_BEAM_WEIGHT:
         if region == REGION_MEDIUM:
-            t_b, axis = _exit_distance(p, d, ki.inner_lo, ki.inner_hi)
+            t_b, axis = exit_distance(p, d, ki.inner_lo, ki.inner_hi)
             if axis < 0 or t_b == math.inf:
                 break
             for a in range(3):
@@ -259,12 +260,12 @@ def _launch_from_detector(ki, k, p, d, state, sin2_max):
     sin2 = next_uniform(state) * sin2_max
     cos_t = math.sqrt(1.0 - sin2)
     sin_t = math.sqrt(sin2)
-    cp, sp = _sample_azimuth(state)
+    cp, sp = sample_azimuth(state)
     d[axis] = -sign * cos_t
     d[a1] = sin_t * cp
     d[a2] = sin_t * sp
     n_next = ki.n_wall if ki.has_walls else ki.n_medium
-    if not _interface(d, axis, ki.n_out[face], n_next, state):
+    if not interface(d, axis, ki.n_out[face], n_next, state):
         return -1
     return REGION_WALL if ki.has_walls else REGION_MEDIUM
 
@@ -405,7 +406,7 @@ def _excite_and_follow(ki, p, d, wx, weight, state, hits, n_hits, work):
     p_s = ki.interact_cdf[wx, 0]
     g_x = ki.g[wx]
     cos_t = sample_hg_cos(g_x, next_uniform(state))
-    cp, sp = _sample_azimuth(state)
+    cp, sp = sample_azimuth(state)
     d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
     region = REGION_MEDIUM
     for _step in range(ki.max_interactions):
@@ -416,7 +417,7 @@ def _excite_and_follow(ki, p, d, wx, weight, state, hits, n_hits, work):
         u = next_uniform(state)
         if u < p_s:
             cos_t = sample_hg_cos(g_x, u / p_s)
-            cp, sp = _sample_azimuth(state)
+            cp, sp = sample_azimuth(state)
             d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
             continue
         if u < ki.interact_cdf[wx, 1]:
@@ -538,7 +539,7 @@ def _ballistic_chunk(ki, state, n_paths, tube_cm, out_sum, out_sq, out_tsq, work
             p[a] = seg_p[jj, a] + t * seg_d[jj, a]
             d[a] = seg_d[jj, a]
         cos_t = sample_hg_cos(ki.g[wx], next_uniform(state))
-        cp, sp = _sample_azimuth(state)
+        cp, sp = sample_azimuth(state)
         d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
         for a in range(3):
             y[a] = p[a]

@@ -9,10 +9,10 @@ import math
 
 from numba import njit
 
+from .boxes import entry_distance, exit_distance, interface, move_to_exit_plane
 from .flags import JIT
 from .rng import next_uniform
 from .sampling import sample_disk
-from .transport import _entry_distance, _exit_distance, _interface, _move_to_exit_plane
 
 STEP_REFLECTED = 0
 STEP_CROSSED = 1
@@ -40,7 +40,7 @@ def launch_source_photon(p, d, state, src_pos, src_dir, src_radius, src_u, src_v
         for a in range(3):
             p[a] += t * d[a]
         p[entry_axis] = src_pos[entry_axis]
-    return _interface(d, entry_axis, n_out[entry_face], n_inside, state)
+    return interface(d, entry_axis, n_out[entry_face], n_inside, state)
 
 
 @njit(**JIT, inline="always")
@@ -50,9 +50,9 @@ def leave_medium(p, d, t_b, axis, state, inner_lo, inner_hi, n_medium, n_beyond_
     ``n_beyond_or_walls`` is the wall's index (used when ``has_walls``). Returns (STEP_REFLECTED | STEP_CROSSED
     into the glass | STEP_ESCAPED into the ambient, face).
     """
-    face = _move_to_exit_plane(p, d, t_b, axis, inner_lo, inner_hi)
+    face = move_to_exit_plane(p, d, t_b, axis, inner_lo, inner_hi)
     n2 = n_beyond_or_walls if has_walls else n_out[face]
-    if not _interface(d, axis, n_medium, n2, state):
+    if not interface(d, axis, n_medium, n2, state):
         return STEP_REFLECTED, face
     return (STEP_CROSSED if has_walls else STEP_ESCAPED), face
 
@@ -63,18 +63,18 @@ def glass_step(p, d, state, inner_lo, inner_hi, outer_lo, outer_hi, n_wall, n_me
 
     Returns (STEP_REFLECTED | STEP_CROSSED into the medium | STEP_ESCAPED through ``face`` | STEP_LOST, face).
     """
-    t_out, a_out = _exit_distance(p, d, outer_lo, outer_hi)
-    t_in, a_in = _entry_distance(p, d, inner_lo, inner_hi)
+    t_out, a_out = exit_distance(p, d, outer_lo, outer_hi)
+    t_in, a_in = entry_distance(p, d, inner_lo, inner_hi)
     if t_in < t_out:
         for a in range(3):
             p[a] += t_in * d[a]
         p[a_in] = inner_lo[a_in] if d[a_in] > 0.0 else inner_hi[a_in]
-        if _interface(d, a_in, n_wall, n_medium, state):
+        if interface(d, a_in, n_wall, n_medium, state):
             return STEP_CROSSED, -1
         return STEP_REFLECTED, -1
     if a_out < 0 or t_out == math.inf:
         return STEP_LOST, -1
-    face = _move_to_exit_plane(p, d, t_out, a_out, outer_lo, outer_hi)
-    if _interface(d, a_out, n_wall, n_out[face], state):
+    face = move_to_exit_plane(p, d, t_out, a_out, outer_lo, outer_hi)
+    if interface(d, a_out, n_wall, n_out[face], state):
         return STEP_ESCAPED, face
     return STEP_REFLECTED, face

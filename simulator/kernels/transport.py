@@ -22,131 +22,36 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .boxes import entry_distance, exit_distance, interface, move_to_exit_plane, sample_azimuth
+from .codes import (
+    ABSORBED,
+    E_FLUORESCENCE_ESCAPED,
+    E_STOKES,
+    ESCAPED_OTHER,
+    N_ENERGY,
+    N_FATES,
+    N_WORK,
+    R_DIFFUSE,
+    R_SPECULAR,
+    REGION_MEDIUM,
+    REGION_WALL,
+    T_DIFFUSE,
+    T_UNSCATTERED,
+    TRUNCATED,
+    W_INTERACTIONS,
+    W_INTERFACES,
+    W_SCATTERINGS,
+)
 from .detectors import detector_sees
 from .flags import JIT, JIT_PARALLEL
 from .rng import next_uniform
 from .sampling import (
-    disk_point_to_azimuth,
-    fresnel_reflectance,
     rotate_direction_cs,
     sample_cdf,
     sample_disk,
     sample_hg_cos,
     sample_isotropic,
 )
-
-# photon fates (ledger categories), in the order of simulator.result.LEDGER_KEYS
-R_SPECULAR = 0
-R_DIFFUSE = 1
-T_UNSCATTERED = 2
-T_DIFFUSE = 3
-ESCAPED_OTHER = 4
-ABSORBED = 5
-TRUNCATED = 6
-N_FATES = 7
-# extra energy tallies after the fates
-E_STOKES = 7
-E_FLUORESCENCE_ESCAPED = 8
-N_ENERGY = 9
-# work counters
-W_INTERACTIONS = 0
-W_SCATTERINGS = 1
-W_INTERFACES = 2
-N_WORK = 3
-
-REGION_MEDIUM = 0
-REGION_WALL = 1
-
-
-@njit(**JIT)
-def _exit_distance(p, d, lo, hi):
-    """Distance from ``p`` (inside the box) along ``d`` to the box surface, and the axis hit (-1: never)."""
-    tmin = math.inf
-    amin = -1
-    for a in range(3):
-        if d[a] > 0.0:
-            t = (hi[a] - p[a]) / d[a]
-        elif d[a] < 0.0:
-            t = (lo[a] - p[a]) / d[a]
-        else:
-            continue
-        if t < tmin:
-            tmin = t
-            amin = a
-    if tmin < 0.0:
-        tmin = 0.0
-    return tmin, amin
-
-
-@njit(**JIT)
-def _move_to_exit_plane(p, d, t, axis, lo, hi):
-    """Move ``p`` by ``t`` along ``d`` onto the box face it leaves through (snapped exactly); return the face code."""
-    for a in range(3):
-        p[a] += t * d[a]
-    if d[axis] > 0.0:
-        p[axis] = hi[axis]
-        return 2 * axis + 1
-    p[axis] = lo[axis]
-    return 2 * axis
-
-
-@njit(**JIT)
-def _entry_distance(p, d, lo, hi):
-    """Distance from ``p`` (outside the box) along ``d`` to where it enters the box, and the axis (-1: misses)."""
-    t_near = -math.inf
-    t_far = math.inf
-    a_near = -1
-    for a in range(3):
-        if d[a] == 0.0:
-            if p[a] < lo[a] or p[a] > hi[a]:
-                return math.inf, -1
-            continue
-        t1 = (lo[a] - p[a]) / d[a]
-        t2 = (hi[a] - p[a]) / d[a]
-        if t1 > t2:
-            t1, t2 = t2, t1
-        if t1 > t_near:
-            t_near = t1
-            a_near = a
-        if t2 < t_far:
-            t_far = t2
-    if a_near < 0 or not (t_near < t_far) or not (t_far > 0.0) or t_near < 0.0:
-        return math.inf, -1
-    return t_near, a_near
-
-
-@njit(**JIT)
-def _sample_azimuth(state):
-    """Cosine and sine of a uniform azimuth, from a point drawn uniformly in the unit disk by rejection."""
-    while True:
-        x = 2.0 * next_uniform(state) - 1.0
-        y = 2.0 * next_uniform(state) - 1.0
-        r2 = x * x + y * y
-        if 0.0 < r2 <= 1.0:
-            return disk_point_to_azimuth(x, y)
-
-
-@njit(**JIT)
-def _interface(d, axis, n1, n2, state):
-    """Reflect or refract direction ``d`` (in place) at a plane of normal ``axis``.
-
-    Returns whether the photon crossed. A random number is drawn only when 0 < R < 1.
-    """
-    cos_i = abs(d[axis])
-    r, cos_t = fresnel_reflectance(n1, n2, cos_i)
-    if r >= 1.0:
-        d[axis] = -d[axis]
-        return False
-    if r > 0.0 and next_uniform(state) < r:
-        d[axis] = -d[axis]
-        return False
-    if n1 != n2:
-        ratio = n1 / n2
-        for a in range(3):
-            if a != axis:
-                d[a] *= ratio
-        d[axis] = cos_t if d[axis] > 0.0 else -cos_t
-    return True
 
 
 @njit(**JIT)
@@ -228,7 +133,7 @@ def _trace_photons(ki, state, n_photons, fates, energy, energy_sq, energy_xy, la
         g = ki.g[w]
         # first crossing: ambient -> glass or medium, through the entry face
         n_next = ki.n_wall if ki.has_walls else ki.n_medium
-        crossed = _interface(d, entry_axis, ki.n_out[entry], n_next, state)
+        crossed = interface(d, entry_axis, ki.n_out[entry], n_next, state)
         work[W_INTERFACES] += 1
         region = REGION_WALL if ki.has_walls else REGION_MEDIUM
         if not crossed:
@@ -251,7 +156,7 @@ def _trace_photons(ki, state, n_photons, fates, energy, energy_sq, energy_xy, la
                     if t_b < 0.0:
                         t_b = 0.0
                 else:
-                    t_b, axis = _exit_distance(p, d, ki.inner_lo, ki.inner_hi)
+                    t_b, axis = exit_distance(p, d, ki.inner_lo, ki.inner_hi)
                 if mu_t > 0.0:
                     s = -math.log(next_uniform(state)) / mu_t
                 else:
@@ -269,7 +174,7 @@ def _trace_photons(ki, state, n_photons, fates, energy, energy_sq, energy_xy, la
                     if u < p_scatter:
                         # u / p_scatter is uniform in (0, 1) given u < p_scatter: reuse it for the angle
                         cos_t = sample_hg_cos(g, u / p_scatter)
-                        cos_p, sin_p = _sample_azimuth(state)
+                        cos_p, sin_p = sample_azimuth(state)
                         d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cos_p, sin_p)
                         scattered = True
                         work[W_SCATTERINGS] += 1
@@ -300,9 +205,9 @@ def _trace_photons(ki, state, n_photons, fates, energy, energy_sq, energy_xy, la
                 if axis < 0 or t_b == math.inf:
                     fate = TRUNCATED  # travelling parallel to an infinite slab with nothing to stop it
                     break
-                face = _move_to_exit_plane(p, d, t_b, axis, ki.inner_lo, ki.inner_hi)
+                face = move_to_exit_plane(p, d, t_b, axis, ki.inner_lo, ki.inner_hi)
                 n2 = ki.n_wall if ki.has_walls else ki.n_out[face]
-                crossed = _interface(d, axis, ki.n_medium, n2, state)
+                crossed = interface(d, axis, ki.n_medium, n2, state)
                 work[W_INTERFACES] += 1
                 if crossed and not ki.has_walls:
                     break  # escaped through `face`
@@ -314,13 +219,13 @@ def _trace_photons(ki, state, n_photons, fates, energy, energy_sq, energy_xy, la
                     region = REGION_WALL
             else:
                 # -------------------------------------------------------- in glass
-                t_out, a_out = _exit_distance(p, d, ki.outer_lo, ki.outer_hi)
-                t_in, a_in = _entry_distance(p, d, ki.inner_lo, ki.inner_hi)
+                t_out, a_out = exit_distance(p, d, ki.outer_lo, ki.outer_hi)
+                t_in, a_in = entry_distance(p, d, ki.inner_lo, ki.inner_hi)
                 if t_in < t_out:
                     for a in range(3):
                         p[a] += t_in * d[a]
                     p[a_in] = ki.inner_lo[a_in] if d[a_in] > 0.0 else ki.inner_hi[a_in]
-                    crossed = _interface(d, a_in, ki.n_wall, ki.n_medium, state)
+                    crossed = interface(d, a_in, ki.n_wall, ki.n_medium, state)
                     work[W_INTERFACES] += 1
                     if crossed:
                         region = REGION_MEDIUM
@@ -329,8 +234,8 @@ def _trace_photons(ki, state, n_photons, fates, energy, energy_sq, energy_xy, la
                     if a_out < 0 or t_out == math.inf:
                         fate = TRUNCATED
                         break
-                    face = _move_to_exit_plane(p, d, t_out, a_out, ki.outer_lo, ki.outer_hi)
-                    crossed = _interface(d, a_out, ki.n_wall, ki.n_out[face], state)
+                    face = move_to_exit_plane(p, d, t_out, a_out, ki.outer_lo, ki.outer_hi)
+                    crossed = interface(d, a_out, ki.n_wall, ki.n_out[face], state)
                     work[W_INTERFACES] += 1
                     if crossed:
                         break  # escaped through `face`

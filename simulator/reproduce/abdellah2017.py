@@ -40,6 +40,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..api import load_scene, simulate
+from ..camera import EXPOSURE_PERCENTILE, exposure_factor, xyz_to_srgb
+from ..checks import MIN_COUNTS
+from ..lower import emission_distributions, lower_scene
+from ..scene import Scene
+
 PAPER = ("Abdellah, Bilgili, Eilemann, Markram & Schürmann, 'A Physically Plausible Model for Rendering Highly "
          "Scattering Fluorescent Participating Media', arXiv:1706.03024 (2017)")
 DYES = {
@@ -104,8 +110,6 @@ class Case:
 
 def estimators() -> tuple[str, ...]:
     """Estimators the scene model accepts (its ``estimator`` field)."""
-    from ..scene import Scene
-
     return typing.get_args(Scene.model_fields["estimator"].annotation)
 
 
@@ -147,9 +151,7 @@ def extinction_tail(dye: str) -> dict | None:
     its measured extinction or the extinction does not decay there; else ``{"end_nm", "tau_nm",
     "epsilon_end_per_M_per_cm", "wavelength_nm", "per_M_per_cm"}`` on the grid's edges and centres beyond ``end``.
     """
-    from ..scene import Scene
-
-    probe = Scene.model_validate(scene_for(dye, 1e-6, 1, 0, pixels=None, tail=False))
+    probe = load_scene(scene_for(dye, 1e-6, 1, 0, pixels=None, tail=False))
     rec = next(r for r in probe.records_used if r["field"] == "medium.fluorophores.0.extinction")
     end = float(rec["range_nm"][1])
     f = probe.medium.fluorophores[0]
@@ -238,8 +240,6 @@ def build_cases(quality: Quality, estimator: str = "forward",
 
 def run_cases(cases: list[Case], *, threads: int | None = None, progress=None) -> list:
     """Simulate every case (``progress(case_index, n_cases, label)`` before each); returns the results in order."""
-    from ..api import simulate
-
     results = []
     for i, case in enumerate(cases):
         if progress is not None:
@@ -283,8 +283,6 @@ def effective_path_length(counts: np.ndarray, emission: np.ndarray, mu_a_per_cm:
 
 
 def _path_lengths(scene, result) -> dict:
-    from ..lower import emission_distributions, lower_scene
-
     ki = lower_scene(scene)
     nb = scene.spectral_grid.n_bins
     mu_a = ki.mu_a[:nb]
@@ -305,9 +303,7 @@ def _agreement(result, detector: str) -> dict | None:
 
 
 def _case_summary(case: Case, result) -> dict:
-    from ..scene import Scene
-
-    scene = Scene.model_validate(case.scene)
+    scene = load_scene(case.scene)
     energy = [c.model_dump() for c in result.checks.energy]
     out = {
         "dye": case.dye,
@@ -355,8 +351,6 @@ def _figure2(path: Path, cases: list[Case], results: list) -> dict:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from ..camera import EXPOSURE_PERCENTILE, exposure_factor, xyz_to_srgb
 
     by_key = {(c.dye, c.concentration_M): r for c, r in zip(cases, results)}
     rows = [(MAIN_CONCENTRATION_M, "xyz", "all light"), (RENDER_DILUTE_M, "xyz", "all light"),
@@ -408,14 +402,11 @@ def _figure3(path: Path, cases: list[Case], results: list) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..checks import MIN_COUNTS
-    from ..scene import Scene
-
     fig, axes = plt.subplots(2, len(DYES), figsize=(5.2 * len(DYES), 7.0), squeeze=False, sharex="col")
     cmap = plt.get_cmap("viridis")
     for j, dye in enumerate(DYES):
         dye_cases = [(c, r) for c, r in zip(cases, results) if c.dye == dye]
-        scene = Scene.model_validate(dye_cases[0][0].scene)
+        scene = load_scene(dye_cases[0][0].scene)
         wl = scene.spectral_grid.centres_nm
         em = scene.medium.fluorophores[0].emission.at(wl, outside=0.0)
         factor = 5

@@ -32,7 +32,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from . import INSTALL_HINT, PER_CHUNK, BoundKernel, Runner, RunnerUnavailable, Submitted
+from .base import INSTALL_HINT, PER_CHUNK, BoundKernel, Runner, RunnerUnavailable, Submitted
 
 _KERNEL_LOCK = threading.Lock()
 """One kernel at a time in a worker process (each uses all the worker's threads)."""
@@ -94,9 +94,13 @@ def call_task(fn: Callable, kwargs: dict) -> Any:
         return fn(**kwargs)
 
 
-def _warm_task() -> float:
-    from ..api import warmup
+WARMUP_REF = "simulator.api:warmup"
+"""What a worker runs to compile the kernels, named as kernels are (:func:`run_kernel_task`): a runner is a leaf
+layer and does not import the API above it."""
 
+
+def _warm_task(ref: str = WARMUP_REF) -> float:
+    warmup = _resolve(ref)
     with worker_threads():
         return warmup()
 

@@ -7,7 +7,7 @@ from typing import Any
 
 import numba
 
-from . import PER_CHUNK, BoundKernel, Runner, Submitted
+from .base import PER_CHUNK, BoundKernel, Runner, Submitted
 
 
 class _LocalBatch(Submitted):

@@ -1,4 +1,4 @@
-"""The weighted elastic estimator: drives :func:`simulator.kernels.elastic.run_elastic_chunks` for scenes in which
+"""The forward estimator on the weighted kernel: drives :func:`simulator.kernels.weighted.run_weighted_chunks` for scenes in which
 nothing fluoresces, and turns its per-packet sums into ledgers and detector spectra with standard errors.
 
 Each packet adds one number to each ledger entry and to at most one bin of each detector, so a fraction is the mean
@@ -15,13 +15,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..kernels import elastic as ek
+from ..kernels import codes as kc
+from ..kernels.weighted import run_weighted_chunks
 from ..lower import KernelInputs
-from ..result import LEDGER_KEYS, DetectorSpectrum, FluorophoreTally, energy_fractions, mean_stderr
+from ..result import LEDGER_KEYS, DetectorSpectrum, FluorophoreTally
 from ..runners import Runner
+from ..stats import energy_fractions, mean_stderr
 from ..stopping import StoppingRule
-from .driver import run_photon_chunks
-from .forward import Progress
+from .driver import Progress, run_photon_chunks, truncation_warnings
 
 
 @dataclass
@@ -48,12 +49,12 @@ class WeightedTally:
 
     def __post_init__(self) -> None:
         nd, nb, nf = self.n_detectors, self.n_bins, self.n_fluorophores
-        self.entries, self.entries_sq = np.zeros(ek.N_ENTRIES), np.zeros(ek.N_ENTRIES)
-        self.energy, self.energy_sq, self.energy_xy = (np.zeros(ek.N_ENTRIES) for _ in range(3))
+        self.entries, self.entries_sq = np.zeros(kc.N_ENTRIES), np.zeros(kc.N_ENTRIES)
+        self.energy, self.energy_sq, self.energy_xy = (np.zeros(kc.N_ENTRIES) for _ in range(3))
         self.launched = np.zeros(2)
         self.det_w, self.det_w2 = np.zeros((nd, nb)), np.zeros((nd, nb))
         self.fl_w, self.fl_w2 = np.zeros(nf), np.zeros(nf)
-        self.work = np.zeros(ek.N_WORK, dtype=np.int64)
+        self.work = np.zeros(kc.WEIGHTED_N_WORK, dtype=np.int64)
 
     def add_chunks(self, raw: tuple, n_photons: np.ndarray) -> None:
         """Add the per-chunk output of the kernel, one chunk at a time in chunk order (float sums: the rounding
@@ -70,7 +71,7 @@ class WeightedTally:
     @property
     def truncated(self) -> int:
         """Packets ended as truncated (work bounds)."""
-        return int(self.work[ek.W_TRUNCATED])
+        return int(self.work[kc.WEIGHTED_W_TRUNCATED])
 
     def detector_estimates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Detected photons per launched photon per bin, their standard errors, and the band totals with theirs
@@ -119,13 +120,13 @@ class WeightedTally:
     def work_per_photon(self) -> dict[str, float]:
         """Mean scatterings, interface events and roulette ends per launched packet."""
         n = self.photons
-        return {"interactions_per_photon": float(self.work[ek.W_SCATTERINGS] / n),
-                "scatterings_per_photon": float(self.work[ek.W_SCATTERINGS] / n),
-                "interface_events_per_photon": float(self.work[ek.W_INTERFACES] / n),
-                "roulette_ends_per_photon": float(self.work[ek.W_ROULETTE_KILLS] / n)}
+        return {"interactions_per_photon": float(self.work[kc.WEIGHTED_W_SCATTERINGS] / n),
+                "scatterings_per_photon": float(self.work[kc.WEIGHTED_W_SCATTERINGS] / n),
+                "interface_events_per_photon": float(self.work[kc.WEIGHTED_W_INTERFACES] / n),
+                "roulette_ends_per_photon": float(self.work[kc.WEIGHTED_W_ROULETTE_KILLS] / n)}
 
 
-def elastic_error(tally: WeightedTally, rule: StoppingRule | None) -> float:
+def weighted_error(tally: WeightedTally, rule: StoppingRule | None) -> float:
     """Relative error of the stopping rule's signal (elastic: the fluorescence signal is zero)."""
     if rule is None or tally.photons == 0 or tally.n_detectors == 0:
         return math.nan
@@ -135,7 +136,7 @@ def elastic_error(tally: WeightedTally, rule: StoppingRule | None) -> float:
     return rule.error(mean, se, total, total_se)
 
 
-def run_elastic(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int, threads: int = 1,
+def run_weighted(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int, threads: int = 1,
                 batch_chunks: int | None = None, progress: Progress | None = None,
                 rule: StoppingRule | None = None, runner: Runner | None = None) -> WeightedTally:
     """Trace ``photons`` weighted packets of the lowered, non-fluorescing scene ``ki`` (fewer under an adaptive
@@ -147,7 +148,25 @@ def run_elastic(ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int
     tally = WeightedTally(n_detectors=ki.det_face.shape[0], n_bins=ki.source_cdf.shape[0],
                           n_fluorophores=ki.quantum_yield.shape[0])
     bytes_per_chunk = 16 * max(1, ki.det_face.shape[0]) * ki.source_cdf.shape[0] + 1024
-    run_photon_chunks(ek.run_elastic_chunks, ki, tally, photons=photons, seed=seed, chunk_photons=chunk_photons,
-                      threads=threads, bytes_per_chunk=bytes_per_chunk, error=lambda: elastic_error(tally, rule),
+    run_photon_chunks(run_weighted_chunks, ki, tally, photons=photons, seed=seed, chunk_photons=chunk_photons,
+                      threads=threads, bytes_per_chunk=bytes_per_chunk, error=lambda: weighted_error(tally, rule),
                       rule=rule, batch_chunks=batch_chunks, progress=progress, runner=runner)
     return tally
+
+
+def run(scene, ki: KernelInputs, **kw) -> WeightedTally:
+    """The registry's entry (:data:`simulator.estimators.ESTIMATORS`): :func:`run_weighted` of the lowered scene."""
+    return run_weighted(ki, **kw)
+
+
+def result_fields(scene, ki: KernelInputs, tally: WeightedTally) -> dict:
+    """The :class:`~simulator.result.SimulationResult` fields of a weighted forward tally (see
+    :func:`simulator.estimators.forward.result_fields`)."""
+    centres, step = scene.spectral_grid.centres_nm, scene.spectral_grid.step_nm
+    names = [d.name for d in scene.face_detectors]
+    fluorophores = [f.name for f in scene.medium.fluorophores]
+    ledger, ledger_se, energy, energy_se = tally.ledgers()
+    return {"ledger": ledger, "ledger_stderr": ledger_se, "energy_ledger": energy, "energy_ledger_stderr": energy_se,
+            "detectors": tally.detector_spectra(names, centres, step, fluorophores),
+            "fluorophores": tally.fluorophore_tallies(fluorophores), "work": tally.work_per_photon(),
+            "warnings": truncation_warnings(scene, tally), "photons": tally.photons, "chunks": tally.chunks}

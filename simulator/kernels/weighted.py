@@ -30,6 +30,26 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .boxes import exit_distance, sample_azimuth
+from .codes import (
+    ABSORBED,
+    ESCAPED_OTHER,
+    KILLED,
+    N_ENTRIES,
+    R_DIFFUSE,
+    R_SPECULAR,
+    REGION_MEDIUM,
+    REGION_WALL,
+    ROULETTE,
+    T_DIFFUSE,
+    T_UNSCATTERED,
+    TRUNCATED,
+)
+from .codes import WEIGHTED_N_WORK as N_WORK
+from .codes import WEIGHTED_W_INTERFACES as W_INTERFACES
+from .codes import WEIGHTED_W_ROULETTE_KILLS as W_ROULETTE_KILLS
+from .codes import WEIGHTED_W_SCATTERINGS as W_SCATTERINGS
+from .codes import WEIGHTED_W_TRUNCATED as W_TRUNCATED
 from .detectors import detector_sees
 from .flags import JIT, JIT_PARALLEL
 from .rng import next_uniform
@@ -42,36 +62,11 @@ from .steps import (
     launch_source_photon,
     leave_medium,
 )
-from .transport import (
-    ABSORBED,
-    ESCAPED_OTHER,
-    N_FATES,
-    R_DIFFUSE,
-    R_SPECULAR,
-    REGION_MEDIUM,
-    REGION_WALL,
-    T_DIFFUSE,
-    T_UNSCATTERED,
-    TRUNCATED,
-    _exit_distance,
-    _sample_azimuth,
-)
 
-ROULETTE = N_FATES
-"""Index of the roulette entry after the fates."""
-N_ENTRIES = N_FATES + 1
 ROULETTE_THRESHOLD = 1e-4
 """Weight below which a packet plays roulette (MCML's value)."""
 ROULETTE_SURVIVAL = 0.1
 """Probability of surviving roulette (MCML's value)."""
-KILLED = N_FATES + 1
-"""Internal fate of a packet ended by roulette (its weight is in the roulette entry)."""
-# work counters
-W_SCATTERINGS = 0
-W_INTERFACES = 1
-W_TRUNCATED = 2
-W_ROULETTE_KILLS = 3
-N_WORK = 4
 
 
 @njit(**JIT)
@@ -149,7 +144,7 @@ def _trace_weighted(ki, state, n_photons, entries, entries_sq, energy, energy_sq
                     else:
                         t_b, axis = math.inf, -1
                 else:
-                    t_b, axis = _exit_distance(p, d, inner_lo, inner_hi)
+                    t_b, axis = exit_distance(p, d, inner_lo, inner_hi)
                 s = -math.log(next_uniform(state)) / mu_s if mu_s > 0.0 else math.inf
                 flight = min(t_b, s)
                 if mu_a > 0.0 and flight < math.inf:
@@ -165,7 +160,7 @@ def _trace_weighted(ki, state, n_photons, entries, entries_sq, energy, energy_sq
                         fate = TRUNCATED
                         break
                     cos_t = sample_hg_cos(g, next_uniform(state))
-                    cos_p, sin_p = _sample_azimuth(state)
+                    cos_p, sin_p = sample_azimuth(state)
                     d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cos_p, sin_p)
                     scattered = True
                     work[W_SCATTERINGS] += 1
@@ -272,7 +267,7 @@ def _run_chunk(ki, state, n_photons, entries, entries_sq, energy, energy_sq, ene
 
 
 @njit(**JIT_PARALLEL)
-def run_elastic_chunks(ki, states, n_photons):
+def run_weighted_chunks(ki, states, n_photons):
     """Trace chunks of weighted packets in parallel; each chunk has its own generator state and tallies.
 
     Parameters

@@ -1,0 +1,45 @@
+"""Codes shared by the kernels and the tallies: photon fates (ledger categories), energy entries, work counters,
+regions, and the ledger keys they are reported under.
+
+Plain integers, read by the numba kernels as compile-time constants and by :mod:`simulator.result` and the
+estimators to index the kernels' tally arrays. A leaf module: it imports nothing.
+"""
+
+# photon fates (ledger categories), in the order of LEDGER_KEYS
+R_SPECULAR = 0
+R_DIFFUSE = 1
+T_UNSCATTERED = 2
+T_DIFFUSE = 3
+ESCAPED_OTHER = 4
+ABSORBED = 5
+TRUNCATED = 6
+N_FATES = 7
+# extra energy tallies after the fates
+E_STOKES = 7
+E_FLUORESCENCE_ESCAPED = 8
+N_ENERGY = 9
+# work counters
+W_INTERACTIONS = 0
+W_SCATTERINGS = 1
+W_INTERFACES = 2
+N_WORK = 3
+
+REGION_MEDIUM = 0
+REGION_WALL = 1
+
+# the weighted kernel (simulator/kernels/weighted.py): its ledger entries are the fates and roulette
+ROULETTE = N_FATES
+"""Index of the roulette entry after the fates."""
+N_ENTRIES = N_FATES + 1
+KILLED = N_FATES + 1
+"""Internal fate of a packet ended by roulette (its weight is in the roulette entry)."""
+# the weighted kernel's work counters
+WEIGHTED_W_SCATTERINGS = 0
+WEIGHTED_W_INTERFACES = 1
+WEIGHTED_W_TRUNCATED = 2
+WEIGHTED_W_ROULETTE_KILLS = 3
+WEIGHTED_N_WORK = 4
+
+LEDGER_KEYS = ("R_specular", "R_diffuse", "T_unscattered", "T_diffuse", "escaped_other", "absorbed", "truncated")
+"""Photon fates in kernel order; with ``roulette`` (0 on the analog kernel; measured, zero in expectation, on the
+weighted kernel, simulator/kernels/weighted.py) they sum to 1."""
