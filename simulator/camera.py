@@ -106,25 +106,32 @@ class CameraResult(BaseModel):
         """(height, width) étendue of each pixel between the lens and the scene, cm^2 sr."""
         return pixel_etendue_cm2_sr(self.tan_half_fov, self.pixels, self.lens_radius_cm)
 
-    def spectral_radiance(self, fluorescence_only: bool = False) -> np.ndarray:
-        """(height, width, bands) spectral radiance, W sr^-1 m^-2 nm^-1 per W of source power."""
-        if self.counts is None:
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """counts, fluorescence_counts, xyz, fluorescence_xyz, energy_per_count; an error when not loaded."""
+        arrays = (self.counts, self.fluorescence_counts, self.xyz, self.fluorescence_xyz, self.energy_per_count)
+        if self.counts is None or any(a is None for a in arrays):
             raise ValueError(f"camera '{self.name}': the image arrays are not loaded (results read from JSON carry "
                              "only the summary; load the .npz)")
-        fl = self.fluorescence_counts.astype(float)
-        energy = fl * self.energy_per_count[1]
+        return arrays  # type: ignore[return-value]  # none is None (checked above)
+
+    def spectral_radiance(self, fluorescence_only: bool = False) -> np.ndarray:
+        """(height, width, bands) spectral radiance, W sr^-1 m^-2 nm^-1 per W of source power."""
+        counts, fl_counts, _, _, energy_per_count = self._arrays()
+        fl = fl_counts.astype(float)
+        energy = fl * energy_per_count[1]
         if not fluorescence_only:
-            energy = energy + (self.counts - self.fluorescence_counts) * self.energy_per_count[0]
+            energy = energy + (counts - fl_counts) * energy_per_count[0]
         g_m2 = self.etendue_cm2_sr() * 1e-4
         return energy / (self.launched_photons * g_m2[:, :, None] * self.band_widths_nm[None, None, :])
 
     def save_npz(self, path: str | Path) -> Path:
         """Write the image arrays and band edges to ``path`` (numpy .npz; keys as the attribute names)."""
         path = Path(path)
-        np.savez_compressed(path, counts=self.counts, fluorescence_counts=self.fluorescence_counts,
-                            band_edges_nm=np.asarray(self.band_edges_nm), xyz=self.xyz,
-                            fluorescence_xyz=self.fluorescence_xyz, etendue_cm2_sr=self.etendue_cm2_sr(),
-                            energy_per_count=self.energy_per_count, launched_photons=self.launched_photons)
+        counts, fl_counts, xyz, fl_xyz, energy_per_count = self._arrays()
+        np.savez_compressed(path, counts=counts, fluorescence_counts=fl_counts,
+                            band_edges_nm=np.asarray(self.band_edges_nm), xyz=xyz,
+                            fluorescence_xyz=fl_xyz, etendue_cm2_sr=self.etendue_cm2_sr(),
+                            energy_per_count=energy_per_count, launched_photons=self.launched_photons)
         return path
 
 
@@ -200,7 +207,8 @@ def camera_png(camera: CameraResult, path: str | Path, *, fluorescence_only: boo
     The exposure (unless ``factor`` is given) maps the 99th percentile of the image's luminance over its lit
     pixels to 1; the factor, its definition and the units of XYZ are written into the PNG's text chunks.
     """
-    xyz = camera.fluorescence_xyz if fluorescence_only else camera.xyz
+    _, _, all_xyz, fl_xyz, _ = camera._arrays()
+    xyz = fl_xyz if fluorescence_only else all_xyz
     if factor is None:
         factor = exposure_factor([xyz])
     srgb = xyz_to_srgb(xyz, factor)

@@ -119,7 +119,9 @@ def kernel_wavelengths(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
     if scene.source.wavelength_nm is not None:
         line = grid.n_bins
         centres = np.append(centres, scene.source.wavelength_nm)
-        out_bin = np.append(out_bin, grid.bin_of(scene.source.wavelength_nm)).astype(np.int64)
+        line_bin = grid.bin_of(scene.source.wavelength_nm)
+        assert line_bin is not None  # Scene validates: the line lies on the grid
+        out_bin = np.append(out_bin, line_bin).astype(np.int64)
     return centres, out_bin, line
 
 
@@ -186,6 +188,7 @@ def lower_scene(scene: Scene) -> KernelInputs:
         source_cdf = np.ones(grid.n_bins)
     else:
         sp = scene.source.spectrum
+        assert sp is not None  # Source validates: a line or a spectrum
         # photons per nm are proportional to power * lambda
         mass, _ = integrate_bins(sp.wavelength_nm, sp.values, edges, times_x=sp.quantity == "power")
         source_cdf = cdf_of(mass)
@@ -279,7 +282,7 @@ def lower_scene(scene: Scene) -> KernelInputs:
         outer_hi=c(outer_hi, dtype=np.float64),
         has_walls=int(has_walls),
         slab=int(g.kind == "slab"),
-        n_medium=float(g.n_medium),
+        n_medium=float(g.n_medium),  # type: ignore[arg-type]  # Scene validates: set (or from the solvent)
         n_wall=float(n_wall),
         n_out=c(n_out, dtype=np.float64),
         entry_face=int(entry),

@@ -134,7 +134,7 @@ def plan_scene(scene, ki) -> tuple[Plan, dict]:
                else "no fluorophores")
         items.append(PlanItem(effect="fluorescence", modelled=False, reason=f"elastic run: {why}",
                               left_out_estimate=0.0))
-    kernel = "analog"
+    kernel: Literal["analog", "weighted"] = "analog"
     scattering = bool(np.any(ki.mu_s > 0))
     if not fluorescence and scene.estimator == "forward":
         if not scene.shortcuts:

@@ -3,7 +3,8 @@
 :func:`resolve_references` runs on the raw scene before it is validated: :func:`simulator.load_scene` and
 :func:`simulator.simulate` call it through :func:`validate_scene` with the default database, the service with its
 own repository. Validating a :class:`~simulator.scene.Scene` never opens a database: a scene that still holds a
-reference is refused, naming the field. :func:`resolve_references` looks the records up (newest version unless ``dye_version`` / ``solvent_version`` is given), resamples their spectra onto
+reference is refused, naming the field. :func:`resolve_references` looks the records up (newest version unless
+``dye_version`` / ``solvent_version`` is given), resamples their spectra onto
 the scene's spectral grid by linear interpolation (zero outside the measured range), and writes them inline, so
 the validated scene, its hash and its JSON hold exactly what is simulated (the grid points plus the measured points
 inside the grid, so a coarse grid keeps the measured shape). ``records_used`` lists every record,

@@ -373,7 +373,8 @@ MAX_CAMERA_EVENTS_PER_CHUNK = 2**22
 
 def _unit(v: tuple[float, ...]) -> tuple[float, float, float]:
     n = math.sqrt(sum(c * c for c in v))
-    return tuple(c / n for c in v)
+    x, y, z = (c / n for c in v)
+    return x, y, z
 
 
 class CameraDetector(StrictModel):
@@ -402,20 +403,20 @@ class CameraDetector(StrictModel):
 
     @model_validator(mode="after")
     def _axes(self):
-        axis = tuple(b - a for a, b in zip(self.position_cm, self.look_at_cm))
+        axis = tuple(b - a for a, b in zip(self.position_cm, self.look_at_cm, strict=False))
         if not math.sqrt(sum(c * c for c in axis)) > 1e-9:
             raise ValueError("look_at_cm must differ from position_cm (they define the view axis)")
         if self.up is not None:
             if not math.sqrt(sum(c * c for c in self.up)) > 1e-12:
                 raise ValueError("up must be a non-zero vector")
             a, u = _unit(axis), _unit(self.up)
-            if abs(sum(x * y for x, y in zip(a, u))) > 1.0 - 1e-9:
+            if abs(sum(x * y for x, y in zip(a, u, strict=False))) > 1.0 - 1e-9:
                 raise ValueError("up must not be parallel to the view axis (look_at_cm - position_cm)")
         return self
 
     def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Unit view axis (towards ``look_at_cm``), image right and image up vectors (right-handed)."""
-        axis = np.asarray(_unit(tuple(b - a for a, b in zip(self.position_cm, self.look_at_cm))))
+        axis = np.asarray(_unit(tuple(b - a for a, b in zip(self.position_cm, self.look_at_cm, strict=False))))
         if self.up is not None:
             up = np.asarray(_unit(self.up))
         else:
@@ -591,7 +592,7 @@ class Scene(StrictModel):
             raise ValueError("estimator 'path_fluorescence' starts its paths at the detectors: give at least one")
         if self.geometry.kind == "slab":
             for i, d in enumerate(self.detectors):
-                if d.aperture_radius_cm is None:
+                if isinstance(d, Detector) and d.aperture_radius_cm is None:
                     raise ValueError(
                         f"detectors.{i}.aperture_radius_cm: required with estimator 'path_fluorescence' on a slab "
                         "(paths start on the aperture; a whole infinite face has no finite area)"
@@ -743,15 +744,18 @@ class Scene(StrictModel):
     def _on_face(self, point: FacePoint, face: str) -> Vector3:
         """A 3-vector for a point given in 3-D or by its two in-plane coordinates on ``face``'s outer plane."""
         if len(point) == 3:
-            return tuple(float(c) for c in point)
+            x, y, z = (float(c) for c in point)
+            return x, y, z
         axis, plane, _ = self.face_plane(face)
         others = iter(point)
-        return tuple(plane if a == axis else float(next(others)) for a in range(3))
+        x, y, z = (plane if a == axis else float(next(others)) for a in range(3))
+        return x, y, z
 
     def default_face_centre(self, face: str) -> Vector3:
         """Centre of the outer surface of ``face`` (cm)."""
         axis, plane, _ = self.face_plane(face)
-        return tuple(plane if a == axis else 0.0 for a in range(3))
+        x, y, z = (plane if a == axis else 0.0 for a in range(3))
+        return x, y, z
 
     def used_wavelengths_nm(self) -> np.ndarray:
         """Wavelengths a photon can carry: the source line or spectrum's bins, and the fluorescence bins."""
@@ -762,6 +766,7 @@ class Scene(StrictModel):
         if self.source.wavelength_nm is not None:
             extra.append(self.source.wavelength_nm)
         else:
+            assert self.source.spectrum is not None  # Source validates: a line or a spectrum
             mass, _ = integrate_bins(self.source.spectrum.wavelength_nm, self.source.spectrum.values, grid.edges_nm)
             used |= mass > 0
         if self.max_fluorescence_events != 0:
@@ -782,6 +787,7 @@ class Scene(StrictModel):
                     f"({lo_edge:g}-{hi_edge:g} nm)"
                 )
         else:
+            assert src.spectrum is not None  # Source validates: a line or a spectrum
             self._check_inside_grid(src.spectrum.wavelength_nm, src.spectrum.values, "source.spectrum")
         if self.max_fluorescence_events != 0:
             for i, f in enumerate(self.medium.fluorophores):

@@ -11,9 +11,10 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
-def integrate_bins(xp: list[float], fp: list[float], edges: np.ndarray, *, times_x: bool = False
+def integrate_bins(xp: ArrayLike, fp: ArrayLike, edges: ArrayLike, *, times_x: bool = False
                    ) -> tuple[np.ndarray, float]:
     """Integrate the piecewise-linear interpolant of ``(xp, fp)`` (zero outside) over each bin.
 

@@ -109,8 +109,10 @@ def rule_for(scene) -> StoppingRule:
         centres = scene.spectral_grid.centres_nm
         lo, hi = t.range_nm if t.range_nm is not None else (centres[0], centres[-1])
         bins = (centres >= lo) & (centres <= hi)
+        n_bins = int(np.count_nonzero(bins))
     what = "fluorescence" if t.signal == "fluorescence" else "detected signal"
     where = f"detector '{t.detector}'" if t.detector else "every detector"
-    form = (f"largest per-bin relative error over {bins.sum()} bins" if t.per_bin else "band-integrated")
+    form = (f"largest per-bin relative error over {n_bins} bins" if t.per_bin
+            else "band-integrated")
     return StoppingRule(target=target, time_budget_s=scene.time_budget_s, cap=int(cap), detector=detector,
                         fluorescence=t.signal == "fluorescence", bins=bins, description=f"{what}, {where}, {form}")

@@ -1,4 +1,5 @@
-"""``fluorosim calibrate SPEC.json DATA.csv --out DIR``: the command-line face of :func:`~simulator.calibration.calibrate`.
+"""``fluorosim calibrate SPEC.json DATA.csv --out DIR``: the command-line face of
+:func:`~simulator.calibration.calibrate`.
 
 Bad input (spec, data, an ``--out`` folder holding another calibration's chain) exits with status 2 and one line
 per problem naming the field or line and the limit.
@@ -104,5 +105,6 @@ def calibrate(
     err.print(f"wrote {out}/summary.json: {state} after {d['steps']:,} steps; {n_sim} full simulation"
               f"{'s' if n_sim != 1 else ''} this run; emulator sd x{inflation['shape_per_bin']:.2f} (shape), "
               f"x{inflation['level']:.2f} (level), extra relative error {100 * extra['shape_per_bin']:.2g}% / "
-              f"{100 * extra['level']:.2g}%; reduced chi-square {result.summary['best_fit']['reduced_chi_square']:.3g}; "
+              f"{100 * extra['level']:.2g}%; reduced chi-square "
+              f"{result.summary['best_fit']['reduced_chi_square']:.3g}; "
               f"{time.perf_counter() - t0:.1f} s", highlight=False)

@@ -14,7 +14,8 @@ noise level)::
 where ``m`` is the emulated detector spectrum (linearly interpolated between bin centres), ``Var_m`` its per-bin
 variance (the propagated Monte Carlo variance of the emulated shape times the measured ``kappa_shape^2``, plus
 ``(eps_shape m)^2``) and ``c`` the relative variance of its level, common to all points (``kappa_level^2 Var log T
-+ eps_level^2``); see :meth:`~simulator.calibration.emulator.Emulator.predict`. The rank-one term is inverted in closed form (Sherman-Morrison), so a likelihood costs O(points).
++ eps_level^2``); see :meth:`~simulator.calibration.emulator.Emulator.predict`. The rank-one term is
+inverted in closed form (Sherman-Morrison), so a likelihood costs O(points).
 """
 
 from __future__ import annotations

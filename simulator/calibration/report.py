@@ -16,7 +16,7 @@ def summarize(natural: np.ndarray, names: list[str]) -> dict[str, dict[str, floa
     out = {}
     for k, name in enumerate(names):
         q = np.percentile(natural[:, k], list(PERCENTILES.values()))
-        vals = dict(zip(PERCENTILES, (float(x) for x in q)))
+        vals = dict(zip(PERCENTILES, (float(x) for x in q), strict=False))
         out[name] = {"median": vals["median"], "p2_5": vals["p2_5"], "p16": vals["p16"], "p84": vals["p84"],
                      "p97_5": vals["p97_5"]}
     return out

@@ -138,7 +138,7 @@ def _scene_builder(spec: CalibrationSpec):
         return np.array([float(p.from_z(z[k])) for k, p in enumerate(priors)])
 
     def describe(z: np.ndarray) -> str:
-        return ", ".join(f"{p.name} = {v:.6g}" for p, v in zip(spec.parameters, natural(z)))
+        return ", ".join(f"{p.name} = {v:.6g}" for p, v in zip(spec.parameters, natural(z), strict=False))
 
     def scene_at(z: np.ndarray):
         try:
@@ -333,9 +333,9 @@ def calibrate(spec: CalibrationSpec | dict | str | Path, data: LabData | str | P
     parameters = summarize(natural, layout.names)
     post_steps = chain.steps - chain.discard
     ess = {n: float(walkers * post_steps / t) if np.isfinite(t) and t > 0 else 0.0
-           for n, t in zip(layout.names, chain.tau)}
+           for n, t in zip(layout.names, chain.tau, strict=False)}
     diagnostics = {"acceptance_fraction": chain.acceptance_fraction,
-                   "autocorr_time": {n: float(t) for n, t in zip(layout.names, chain.tau)},
+                   "autocorr_time": {n: float(t) for n, t in zip(layout.names, chain.tau, strict=False)},
                    "effective_samples": ess, "steps": int(chain.steps), "converged": bool(chain.converged)}
 
     # ------------------------------------------------------------------ best fit at full accuracy
@@ -374,10 +374,11 @@ def calibrate(spec: CalibrationSpec | dict | str | Path, data: LabData | str | P
         "forward_model": fm,
         "sampler": {"walkers": walkers, "sampled_coordinates": layout.labels, "discard": chain.discard,
                     "thin": chain.thin, "samples": int(chain.samples.shape[0]), "max_steps": s.max_steps,
-                    "check_every": s.check_every, "tau_multiple": s.tau_multiple, "tau_rtol": s.tau_rtol, "moves": s.moves,
+                    "check_every": s.check_every, "tau_multiple": s.tau_multiple, "tau_rtol": s.tau_rtol,
+                    "moves": s.moves,
                     "seed": s.seed, "resumed_from_step": chain.resumed_from, "tau_history": chain.tau_history,
                     "log_prob_evaluations": chain.log_prob_evaluations, "elapsed_s": chain.elapsed_s},
-        "priors": {n: _prior_dump(p) for n, p in zip(layout.names, layout.priors)},
+        "priors": {n: _prior_dump(p) for n, p in zip(layout.names, layout.priors, strict=False)},
         "data": {"source": data.source, "sha256": data.sha256, "points": data.n, "points_used": int(sel.mask.sum()),
                  "points_dropped": sel.dropped, "fitted_range_nm": [sel.lo_nm, sel.hi_nm],
                  "sigma": "given" if not noise else "sampled (noise_sigma)"},
@@ -438,7 +439,7 @@ def _best_fit(spec, layout: Layout, posterior: Posterior, chain: Chain, sel: Sel
                       "passed": bool(c <= limit),
                       "threshold": f"<= 1 + 4 sqrt(2 / bins) = {limit:.4g} (covariance: emulator's, with its "
                                    "measured errors, plus the simulation's)"}
-    summary = {"parameters": {name: float(v) for name, v in zip(layout.names, natural)},
+    summary = {"parameters": {name: float(v) for name, v in zip(layout.names, natural, strict=False)},
                "log_posterior": chain.map_log_prob, "reduced_chi_square": chi2["value"], "photons": int(n),
                "seed": int(seed), "scene_sha256": scene_sha256(scene), "scene": "best_fit_scene.json",
                "result": "best_fit_result.json", "elapsed_s": result.elapsed_s}
@@ -457,7 +458,7 @@ def _write_outputs(out: Path, result: CalibrationResult, best: dict, sel: Select
     take = rng.choice(chain.samples.shape[0], size=min(PREDICTIVE_DRAWS, chain.samples.shape[0]), replace=False)
     mu = posterior.predict(chain.samples[take])[0]
     q = np.percentile(mu, [2.5, 16, 50, 84, 97.5], axis=0)
-    band = dict(zip(("p2_5", "p16", "median", "p84", "p97_5"), q))
+    band = dict(zip(("p2_5", "p16", "median", "p84", "p97_5"), q, strict=False))
     title = (f"{spec.observable.signal} at detector '{spec.observable.detector}': reduced chi-square "
              f"{best['chi2']['value']:.3g} (dof {best['chi2']['dof']})")
     fit_plot(out / "fit.png", sel.wavelength_nm, sel.value, best["sigma"], band, best["model"], best["model_sd"],

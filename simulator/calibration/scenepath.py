@@ -34,7 +34,7 @@ NOT_CALIBRATABLE = {
 
 def _refused(keys: list[str | int]) -> str | None:
     for pattern, why in NOT_CALIBRATABLE.items():
-        if len(keys) >= len(pattern) and all(p == "*" or p == k for p, k in zip(pattern, keys)):
+        if len(keys) >= len(pattern) and all(p == "*" or p == k for p, k in zip(pattern, keys, strict=False)):
             return why
     return None
 

@@ -309,7 +309,7 @@ class CalibrationSpec(_Strict):
                                 f"{seen_paths[c]}.path ({c})")
                 continue
             seen_paths[c] = i
-            for bound_name, value in zip(("lowest", "highest"), p.prior.natural_extremes()):
+            for bound_name, value in zip(("lowest", "highest"), p.prior.natural_extremes(), strict=False):
                 problem = _field_problem(base, keys, value)
                 if problem:
                     hint = (" (a normal prior reaches mean +- "
@@ -375,7 +375,7 @@ class CalibrationSpec(_Strict):
         base = self.scene.model_dump(mode="json")
         keys = self.parameter_keys()
         lo, hi = [], []
-        for p, k in zip(self.parameters, keys):
+        for p, k in zip(self.parameters, keys, strict=False):
             a, b = p.prior.box()
             m = self.forward_model.design_margin * (b - a)
             wa, wb = a - m, b + m
@@ -390,7 +390,7 @@ class CalibrationSpec(_Strict):
     def scene_at(self, values: np.ndarray | list[float]) -> Scene:
         """The scene with the parameters set to ``values`` (natural units, in parameter order), validated."""
         base = self.scene.model_dump(mode="json")
-        data = with_values(base, list(zip(self.parameter_keys(), (float(v) for v in values))))
+        data = with_values(base, list(zip(self.parameter_keys(), (float(v) for v in values), strict=False)))
         return Scene.model_validate(data)
 
 

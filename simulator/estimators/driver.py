@@ -79,7 +79,7 @@ def run_batches(*, photons: int, chunk_photons: int, threads: int, max_batch: in
     t_start = time.perf_counter()
     total_chunks = math.ceil(photons / chunk_photons)
     adaptive = rule is not None and rule.adaptive
-    checkpoint = rule.next_checkpoint(0, math.inf, total_chunks) if adaptive else total_chunks
+    checkpoint = rule.next_checkpoint(0, math.inf, total_chunks) if rule is not None and adaptive else total_chunks
     batch = batch_chunks or min(4 * threads, max_batch)
     first, done_photons, checkpoints = 0, 0, 0
     err = math.nan
@@ -106,7 +106,7 @@ def run_batches(*, photons: int, chunk_photons: int, threads: int, max_batch: in
             if progress is not None:
                 progress(done_photons, photons if not adaptive else max(done_photons, min(
                     photons, checkpoint * chunk_photons)))
-            if adaptive:
+            if rule is not None and adaptive:
                 if first == checkpoint and first < total_chunks:
                     checkpoints += 1
                     err = error()
@@ -126,7 +126,7 @@ def run_batches(*, photons: int, chunk_photons: int, threads: int, max_batch: in
         if ahead is not None:
             ahead[2].cancel()
     err = error()
-    if adaptive and reason == "photons":
+    if rule is not None and adaptive and reason == "photons":
         reason = "target_reached" if rule.target is not None and err <= rule.target else "photon_cap"
     return {"reason": reason, "relative_error": err if math.isfinite(err) else None, "photons": done_photons,
             "photon_cap": photons, "checkpoints": checkpoints}

@@ -14,6 +14,7 @@ per-chunk tallies are added in chunk order, so the result does not depend on the
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -152,8 +153,8 @@ def ledgers(t: Tally) -> tuple[dict, dict, dict, dict]:
     n = t.photons
     frac = t.fates[: kc.N_FATES] / n
     err = binomial_stderr(t.fates[: kc.N_FATES], n)
-    ledger = {k: float(v) for k, v in zip(LEDGER_KEYS, frac)}
-    ledger_se = {k: float(v) for k, v in zip(LEDGER_KEYS, err)}
+    ledger = {k: float(v) for k, v in zip(LEDGER_KEYS, frac, strict=True)}
+    ledger_se = {k: float(v) for k, v in zip(LEDGER_KEYS, err, strict=True)}
     ledger["roulette"] = 0.0
     ledger_se["roulette"] = 0.0
     ledger["fluorescence_escaped"] = float(t.fates[kc.N_FATES] / n)
@@ -161,15 +162,15 @@ def ledgers(t: Tally) -> tuple[dict, dict, dict, dict]:
 
     ratio, eerr = energy_fractions(t.energy, t.energy_sq, t.energy_xy, t.launched, n)
     names = (*LEDGER_KEYS, "stokes_loss", "fluorescence_escaped")
-    energy = {k: float(v) for k, v in zip(names, ratio)}
-    energy_se = {k: float(v) for k, v in zip(names, eerr)}
+    energy = {k: float(v) for k, v in zip(names, ratio, strict=True)}
+    energy_se = {k: float(v) for k, v in zip(names, eerr, strict=True)}
     energy["roulette"] = 0.0
     energy_se["roulette"] = 0.0
     return ledger, ledger_se, energy, energy_se
 
 
 def detector_spectra(t: Tally, names: list[str], centres_nm: np.ndarray, step_nm: float,
-                     fluorophores: list[str] = ()) -> dict:
+                     fluorophores: Sequence[str] = ()) -> dict:
     """Per-detector spectra in photons per nm per launched photon."""
     n = t.photons
     out = {}

@@ -1,4 +1,5 @@
-"""The forward estimator on the weighted kernel: drives :func:`simulator.kernels.weighted.run_weighted_chunks` for scenes in which
+"""The forward estimator on the weighted kernel: drives :func:`simulator.kernels.weighted.run_weighted_chunks` for
+scenes in which
 nothing fluoresces, and turns its per-packet sums into ledgers and detector spectra with standard errors.
 
 Each packet adds one number to each ledger entry and to at most one bin of each detector, so a fraction is the mean
@@ -11,6 +12,7 @@ removed by Russian roulette less the weight it added; zero in expectation), with
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -62,7 +64,7 @@ class WeightedTally:
         names = ("entries", "entries_sq", "energy", "energy_sq", "energy_xy", "launched", "det_w", "det_w2", "fl_w",
                  "fl_w2")
         for c in range(raw[0].shape[0]):
-            for name, part in zip(names, raw[:10]):
+            for name, part in zip(names, raw[:10], strict=True):
                 getattr(self, name).__iadd__(part[c])
         self.work += raw[10].sum(axis=0)
         self.photons += int(np.sum(n_photons))
@@ -97,7 +99,7 @@ class WeightedTally:
         return ledger, ledger_se, energy, energy_se
 
     def detector_spectra(self, names: list[str], centres_nm: np.ndarray, step_nm: float,
-                         fluorophores: list[str] = ()) -> dict:
+                         fluorophores: Sequence[str] = ()) -> dict:
         """Per-detector spectra in photons per nm per launched photon (no fluorescence in an elastic scene: the
         fluorescence fields are zeros, split by fluorophore as the analog estimator's are)."""
         mean, se, total, total_se = self.detector_estimates()

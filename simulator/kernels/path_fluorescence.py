@@ -3,7 +3,8 @@
 See docs/estimators.md. The detected fluorescence of detector D in bin m splits by how the excitation reached the
 fluorophore:
 
-* excitation scattered twice or more (a bounded emission density): paths start at D at lambda_m (a point on the aperture, a
+* excitation scattered twice or more (a bounded emission density): paths start at D at lambda_m (a point on the
+  aperture, a
   cosine-distributed direction inside the acceptance cone, Fresnel into the medium) and walk elastically; at every
   collision x the emission density there, sum_i mu_a,i(lambda_x) QY_i f_i(m) phi_scat(x), is scored (collision
   estimator) with the detector's etendue factor E n_out^2 / (4 pi n_medium^2). phi_scat(x) is estimated by a walk

@@ -334,9 +334,10 @@ def run_chunks(ki, states, n_photons):
     tuple of ndarray
         Per-chunk tallies, each with leading dimension ``n_chunks``: fates (n, N_FATES + 1; the last column counts
         photons that fluoresced), energy, energy_sq, energy_xy (n, N_ENERGY), launched (n, 2), det_count and
-        det_fluor (n, nd, max(nf, 1), nb: by the fluorophore that emitted last), fl_abs, fl_emit (n, nf), fl_sq (n, 2, nf), work (n, N_WORK), and the camera events
-        cam_events (n, max photons per chunk x cameras; codes in photon order, see ``_trace_photons``) with their
-        number per chunk cam_n (n, 1). Because a chunk's result depends only on its state and photon count, the
+        det_fluor (n, nd, max(nf, 1), nb: by the fluorophore that emitted last), fl_abs, fl_emit (n, nf),
+        fl_sq (n, 2, nf), work (n, N_WORK), and the camera events cam_events (n, max photons per chunk x
+        cameras; codes in photon order, see ``_trace_photons``) with their number per chunk cam_n (n, 1).
+        Because a chunk's result depends only on its state and photon count, the
         tallies are identical at any thread count.
     """
     n = states.shape[0]

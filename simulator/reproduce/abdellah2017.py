@@ -155,7 +155,8 @@ def extinction_tail(dye: str) -> dict | None:
     rec = next(r for r in probe.records_used if r["field"] == "medium.fluorophores.0.extinction")
     end = float(rec["range_nm"][1])
     f = probe.medium.fluorophores[0]
-    emission_beyond = any(w > end and v > 0 for w, v in zip(f.emission.wavelength_nm, f.emission.relative))
+    emission_beyond = any(w > end and v > 0
+                          for w, v in zip(f.emission.wavelength_nm, f.emission.relative, strict=False))
     if end >= GRID["stop_nm"] or not emission_beyond:
         return None
     w = np.asarray(f.extinction.wavelength_nm)
@@ -352,7 +353,7 @@ def _figure2(path: Path, cases: list[Case], results: list) -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    by_key = {(c.dye, c.concentration_M): r for c, r in zip(cases, results)}
+    by_key = {(c.dye, c.concentration_M): r for c, r in zip(cases, results, strict=False)}
     rows = [(MAIN_CONCENTRATION_M, "xyz", "all light"), (RENDER_DILUTE_M, "xyz", "all light"),
             (RENDER_DILUTE_M, "fluorescence_xyz", "fluorescence only (emission filter)")]
     rows = [r for r in rows if all((d, r[0]) in by_key for d in DYES)]
@@ -372,7 +373,7 @@ def _figure2(path: Path, cases: list[Case], results: list) -> dict:
         images = [getattr(cams[(d, conc)], attr) for d in DYES]
         k = exposure_factor(images)
         info["rows"].append({"concentration_M": conc, "light": title, "exposure_factor": k})
-        for j, (dye, im) in enumerate(zip(DYES, images)):
+        for j, (dye, im) in enumerate(zip(DYES, images, strict=False)):
             ax = axes[i, j]
             ax.imshow(xyz_to_srgb(im, k), interpolation="nearest")
             ax.set_xticks([])
@@ -405,7 +406,7 @@ def _figure3(path: Path, cases: list[Case], results: list) -> None:
     fig, axes = plt.subplots(2, len(DYES), figsize=(5.2 * len(DYES), 7.0), squeeze=False, sharex="col")
     cmap = plt.get_cmap("viridis")
     for j, dye in enumerate(DYES):
-        dye_cases = [(c, r) for c, r in zip(cases, results) if c.dye == dye]
+        dye_cases = [(c, r) for c, r in zip(cases, results, strict=False) if c.dye == dye]
         scene = load_scene(dye_cases[0][0].scene)
         wl = scene.spectral_grid.centres_nm
         em = scene.medium.fluorophores[0].emission.at(wl, outside=0.0)
@@ -464,7 +465,8 @@ def _agreement_table(summary: dict, dye: str, detector: str) -> list[str]:
             continue
         path = f"{L['L_cm']:.3g} ± {L['L_cm_stderr']:.2g}" if L else "–"
         lines.append(head + f"{a['counts']} | {_pm(a['spectral_angle_deg'], a['spectral_angle_deg_stderr'], 1)} | "
-                     f"{a['spectral_angle_noise_floor_deg']:.1f} | {_pm(a['peak_shift_nm'], a['peak_shift_nm_stderr'], 1)}"
+                     f"{a['spectral_angle_noise_floor_deg']:.1f} | "
+                     f"{_pm(a['peak_shift_nm'], a['peak_shift_nm_stderr'], 1)}"
                      f" | {_pm(a['centroid_shift_nm'], a['centroid_shift_nm_stderr'])} | "
                      f"{a['expected_centroid_shift_nm']:.2f} | {path} | {'passed' if a['passed'] else 'failed'} |")
     return lines
@@ -541,7 +543,7 @@ def write_outputs(out_dir: str | Path, cases: list[Case], results: list, *, qual
     """Write figure2.png, figure3.png, summary.json and report.md into ``out_dir``; returns the summary."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    case_summaries = [_case_summary(c, r) for c, r in zip(cases, results)]
+    case_summaries = [_case_summary(c, r) for c, r in zip(cases, results, strict=False)]
     figure2 = _figure2(out / "figure2.png", cases, results)
     _figure3(out / "figure3.png", cases, results)
     n_checks = sum(len(c["energy_checks"]) for c in case_summaries)
@@ -563,13 +565,15 @@ def write_outputs(out_dir: str | Path, cases: list[Case], results: list, *, qual
         "setup": [
             (f"cuvettes: {INNER_SIZE_CM[0]:g} x {INNER_SIZE_CM[1]:g} x {INNER_SIZE_CM[2]:g} cm of liquid, glass walls "
             f"{WALL_CM:g} cm (n {N_WALL:g}) in air; water from the database (Segelstein 1981 absorption and index)"),
-            (f"scattering: Intralipid, lipid volume fraction {LIPID_VOLUME_FRACTION:g} (van Staveren et al., Appl. Opt. "
+            (f"scattering: Intralipid, lipid volume fraction {LIPID_VOLUME_FRACTION:g} (van Staveren et al., "
+             "Appl. Opt. "
             f"30:4507, 1991, as coded in VTS): mu_s = {scattering['scattering_per_cm']['at_500nm_per_cm']:.1f} cm^-1 "
             "x (lambda / 500 nm)^-2.4, g = 1.1 - 5.8e-4 lambda/nm"),
             (f"light: top-hat beam, radius {BEAM_RADIUS_CM:g} cm, into the centre of the -x face; EGFP at 460 nm, "
             "mCherry at 520 nm; at most one fluorescence event per photon (the paper's model)"),
             (f"detectors: 'side' = {SIDE_APERTURE_CM:g} cm-radius aperture centred on the +y face (90°); 'side_face' "
-            f"= the whole +y face; 'front' = the whole -x face; camera {CAMERA_DISTANCE_CM:g} cm away, {CAMERA_AZIMUTH_DEG:g}° from +y towards -x, "
+            f"= the whole +y face; 'front' = the whole -x face; camera {CAMERA_DISTANCE_CM:g} cm away, "
+            f"{CAMERA_AZIMUTH_DEG:g}° from +y towards -x, "
             f"{CAMERA_ELEVATION_DEG:g}° up, lens radius {CAMERA_LENS_CM:g} cm, 10 nm bands"),
             "concentrations: " + ", ".join(f"{c:g}" for c in CONCENTRATIONS_M) + " mol/L",
             *(f"{DYES[d]['label']}: the measured extinction ends at {t['end_nm']:g} nm "

@@ -4,7 +4,8 @@ How a run maps onto the cluster
 -------------------------------
 * :meth:`DaskRunner.bind` scatters the kernel's shared arguments (the lowered scene and the other broadcast
   arrays) to every worker once per run (``client.scatter(..., broadcast=True)``).
-* :meth:`~simulator.runners.BoundKernel.map` cuts a batch of chunks into tasks of consecutive chunks (``tasks_per_worker`` tasks per worker, one by default, and at least as many
+* :meth:`~simulator.runners.BoundKernel.map` cuts a batch of chunks into tasks of consecutive chunks
+  (``tasks_per_worker`` tasks per worker, one by default, and at least as many
   chunks per task as a worker has threads); a task carries
   its chunks' seed states and sizes (40 bytes a chunk) and returns the kernel's per-chunk tallies. Its key names
   the run and the chunk range (``fluorosim-chunks-RUN-FIRST-END``), so a task recomputed after a lost worker is
@@ -54,7 +55,7 @@ def kernel_ref(fn: Callable) -> str:
 
 def _resolve(ref: str) -> Callable:
     module, name = ref.split(":", 1)
-    obj = importlib.import_module(module)
+    obj: Any = importlib.import_module(module)
     for part in name.split("."):
         obj = getattr(obj, part)
     return obj

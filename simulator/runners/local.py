@@ -30,7 +30,7 @@ class _LocalKernel(BoundKernel):
         if len(per_chunk) != len(self.slots):
             raise TypeError(f"expected {len(self.slots)} per-chunk arguments, got {len(per_chunk)}")
         args = list(self.args)
-        for i, a in zip(self.slots, per_chunk):
+        for i, a in zip(self.slots, per_chunk, strict=False):
             args[i] = a
         return _LocalBatch(self.kernel, args, len(per_chunk[0]) if per_chunk else 0)
 
