@@ -354,7 +354,8 @@ class Emulator:
 
         cv: dict = {}
         if choice is None:
-            best_shape, best_total = (np.inf, None), (np.inf, None)
+            best_shape: tuple[float, tuple | None] = (np.inf, None)
+            best_total: tuple[float, tuple | None] = (np.inf, None)
             centred = shape - mean
             for kernel, degree, s in _candidates(u.shape[1], n):
                 w = _loo_weights(u, kernel, degree, s)
@@ -412,6 +413,7 @@ class Emulator:
         """Band total ``T``, shape ``S`` and their Monte Carlo variances (``Var S`` per bin, ``Var log T``) at ``z``."""
         z = np.atleast_2d(np.asarray(z, dtype=float))
         u = (z - self.lo) / (self.hi - self.lo)
+        assert self._w_shape is not None and self._w_total is not None  # set by Emulator.fit
         ws = self._w_shape.weights(u)
         wt = self._w_total.weights(u)
         shape = self._mean + ws @ self._sa
@@ -473,6 +475,7 @@ class Emulator:
         rs = shape - sh
         var_sh = runs.shape_variance
         k = self.informative
+        assert k is not None  # set by Emulator.fit
         k2_shape, e2_shape = _inflate(rs[:, k] ** 2, var_sh[:, k], var_shape[:, k], shape[:, k] ** 2)
         self.kappa_level, self.eps_level = float(np.sqrt(k2_level)), float(np.sqrt(e2_level))
         self.kappa_shape, self.eps_shape = float(np.sqrt(k2_shape)), float(np.sqrt(e2_shape))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -95,7 +96,10 @@ def parse_lab_data(text: str, source: str = "<data>") -> LabData:
     if ncol not in (2, 3):
         raise LabDataError(f"{source} line {rows[0][0]}: {ncol} columns; expected 2 (wavelength_nm,value) or 3 "
                            "(wavelength_nm,value,sigma)")
-    wl, val, sig, lines = [], [], [], []
+    wl: list[float] = []
+    val: list[float] = []
+    sig: list[float] = []
+    lines: list[int] = []
     for lineno, tokens in rows:
         where = f"{source} line {lineno}"
         if len(tokens) != ncol:
@@ -141,7 +145,7 @@ def read_lab_data(source: str | Path | LabData) -> LabData:
     return parse_lab_data(text, source=str(path))
 
 
-def write_lab_data(path: str | Path, wavelength_nm, value, sigma=None, comments: list[str] = ()) -> None:
+def write_lab_data(path: str | Path, wavelength_nm, value, sigma=None, comments: Sequence[str] = ()) -> None:
     """Write a spectrum in the CSV format :func:`read_lab_data` reads (``#`` comment lines first)."""
     out = [f"# {c}" for c in comments]
     out.append(",".join(COLUMNS if sigma is not None else COLUMNS[:2]))

@@ -178,6 +178,7 @@ class Posterior:
         _, _, shift, _ = self.instrument(z)
         lam = self.wavelength_nm[None, :] - shift[:, None]
         mi, vi = interpolate(m, v, float(em.wavelength_nm[0]), em.step_nm, lam)
+        assert vi is not None  # variances in, variances out
         return mi, vi, level
 
     def predict(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -192,7 +193,11 @@ class Posterior:
         """Gaussian log likelihood of the data, per row of ``z`` (all inside the prior's support)."""
         mu, vm, u, level = self.predict(z)
         _, _, _, noise = self.instrument(z)
-        s2 = self.sigma[None, :] ** 2 if noise is None else (noise**2)[:, None]
+        if noise is None:
+            assert self.sigma is not None  # data without sigma have a fitted noise level
+            s2 = self.sigma[None, :] ** 2
+        else:
+            s2 = (noise**2)[:, None]
         chi2, logdet = rank1_gaussian(self.value[None, :] - mu, s2 + vm, u, level)
         return -0.5 * (chi2 + logdet + self.value.size * np.log(2 * np.pi))
 

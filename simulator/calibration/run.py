@@ -194,8 +194,8 @@ def build_forward_model(spec: CalibrationSpec, data: LabData, window: slice, *, 
         except (OSError, KeyError, ValueError):
             design = holdout = None
     run_count = 0
-    common_args = {"detector": det, "signal": spec.observable.signal, "bins": window, "photons": photons,
-                   "threads": threads, "progress": progress}
+    common_args: dict[str, Any] = {"detector": det, "signal": spec.observable.signal, "bins": window,
+                                   "photons": photons, "threads": threads, "progress": progress}
     if design is None:
         from ..runners import resolve_runner
 
@@ -215,6 +215,7 @@ def build_forward_model(spec: CalibrationSpec, data: LabData, window: slice, *, 
                           seeds_mode=spec.forward_model.seeds, describe=describe, choice=choice)
     except EmulatorError as exc:
         raise CalibrationError(f"forward model: {exc}") from None
+    assert design is not None and holdout is not None  # loaded from the cache or just run
     em.validate(holdout)
     if cache is not None and run_count:
         arrays = {**save_runs("design", design), **save_runs("holdout", holdout)}
@@ -421,9 +422,14 @@ def _best_fit(spec, layout: Layout, posterior: Posterior, chain: Chain, sel: Sel
     lam = sel.wavelength_nm[None, :] - shift[:, None]
     em = bundle.emulator
     m, v = interpolate(y, var, float(em.wavelength_nm[0]), em.step_nm, lam)
+    assert v is not None  # variances in, variances out
     model = scale[0] * m[0] + bg[0]
     model_var = scale[0] ** 2 * v[0]
-    sigma2 = sel.sigma**2 if noise is None else np.full(sel.value.size, noise[0] ** 2)
+    if noise is None:
+        assert sel.sigma is not None  # data without sigma have a fitted noise level
+        sigma2 = sel.sigma**2
+    else:
+        sigma2 = np.full(sel.value.size, noise[0] ** 2)
     chi2 = reduced_chi_square(sel.value, sigma2, model, model_var, layout.ndim)
     # the emulator against this independent full simulation, over the emulated bins
     em_mean, em_var, em_level = em.predict(z[:, : layout.n_physics])

@@ -157,7 +157,7 @@ class NormalPrior(_Prior):
 class TruncatedNormalPrior(_Bounded, NormalPrior):
     """Normal with ``mean`` and ``sd`` truncated to ``[low, high]``."""
 
-    kind: Literal["truncated_normal"]
+    kind: Literal["truncated_normal"]  # type: ignore[assignment]  # the tag differs from NormalPrior's by design
 
 
 Prior = Annotated[UniformPrior | LogUniformPrior | NormalPrior | TruncatedNormalPrior, Field(discriminator="kind")]
