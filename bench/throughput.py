@@ -51,36 +51,21 @@ import numba
 import numpy as np
 
 import simulator
+from simulator import samples
 
 CHUNK = 16_384
 
 SCENES = {
     "mcml": {
         "title": "MCML slab (mu_a=10, mu_s=90 /cm, g=0.75, d=0.02 cm, n=1)",
-        "scene": {
-            "geometry": {"kind": "slab", "thickness_cm": 0.02, "n_medium": 1.0, "n_above": 1.0, "n_below": 1.0},
-            "medium": {"absorption_per_cm": 10.0, "scattering_per_cm": 90.0, "anisotropy": 0.75},
-            "source": {"kind": "pencil", "wavelength_nm": 500.0},
-            "spectral_grid": {"start_nm": 500.0, "stop_nm": 500.0, "step_nm": 1.0},
-            "seed": 1,
-            "chunk_photons": CHUNK,
-            "shortcuts": False,  # the analog kernel (the weighted elastic one: bench/shortcuts.py)
-        },
+        "scene": samples.mcml_slab(CHUNK),  # the analog kernel (the weighted one: bench/shortcuts.py)
         # per-core photons/s: C MCML, and a minimal numba kernel (measured on this 2-core machine by a colleague)
         "target_c_mcml": 3.7e6,
         "target_numba_minimal": 7.9e6,
     },
     "scattering": {
         "title": "scattering slab (mu_a=0.01, mu_s=100 /cm, g=0.9, d=1 cm, n=1.33)",
-        "scene": {
-            "geometry": {"kind": "slab", "thickness_cm": 1.0, "n_medium": 1.33, "n_above": 1.0, "n_below": 1.0},
-            "medium": {"absorption_per_cm": 0.01, "scattering_per_cm": 100.0, "anisotropy": 0.9},
-            "source": {"kind": "pencil", "wavelength_nm": 500.0},
-            "spectral_grid": {"start_nm": 500.0, "stop_nm": 500.0, "step_nm": 1.0},
-            "seed": 1,
-            "chunk_photons": CHUNK,
-            "shortcuts": False,  # the analog kernel (the weighted elastic one: bench/shortcuts.py)
-        },
+        "scene": samples.scattering_slab(CHUNK),  # the analog kernel
         "target_c_mcml": 3.7e4,
         "target_numba_minimal": 7.9e4,
     },
@@ -299,7 +284,8 @@ def markdown(report: dict) -> str:
     lines.append("")
     lines.append("| scene | threads | photons/run | chunks/thread | interactions/photon | photons/s best | "
                  "photons/s median | interactions/s best | interactions/s median | photons/s per core (best) | "
-                 "C MCML target /core | minimal numba /core | best per core / minimal numba | CPUs used by other processes / stolen |")
+                 "C MCML target /core | minimal numba /core | best per core / minimal numba | "
+                 "CPUs used by other processes / stolen |")
     lines.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in report["rows"]:
         per_core = r["photons_per_s_best"] / r["threads"]
@@ -317,7 +303,8 @@ def markdown(report: dict) -> str:
                      "configuration(s) "
                      "(last column); those timings are not clean; rerun on an idle machine")
     lines.append("")
-    lines.append("| scene | speed-up, best photons/s, all threads vs 1 | speed-up, interleaved pairs: median (min-max) |")
+    lines.append("| scene | speed-up, best photons/s, all threads vs 1 | "
+                 "speed-up, interleaved pairs: median (min-max) |")
     lines.append("|---|---:|---:|")
     for key, s in report["speedup"].items():
         p = report["paired_speedup"][key]

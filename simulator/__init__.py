@@ -2,10 +2,12 @@
 
 Public API
 ----------
-simulate(scene, *, photons=None, seed=None, threads=None, progress=None) -> SimulationResult
-load_scene(source) -> Scene
+simulate(scene, *, photons=None, seed=None, threads=None, progress=None, runner=None) -> SimulationResult
+load_scene(source, repository=None) -> Scene   (resolves dye / solvent references, then validates)
 warmup() -> float
 Scene, SimulationResult
+
+The layers, the path of a scene and where each kind of change goes: docs/architecture.md.
 
 Example
 -------

@@ -22,6 +22,7 @@ from .planner import plan_scene
 from .resolve import validate_scene
 from .result import Provenance, SimulationResult
 from .runners import LocalRunner, resolve_runner
+from .samples import tiny_slab
 from .scene import Scene, has_references
 from .stopping import Stopping, rule_for
 
@@ -173,16 +174,10 @@ def simulate(scene: str | Path | dict | Scene, *, photons: int | None = None, se
 
 
 def warmup() -> float:
-    """Compile (or load from the numba cache) the forward kernels, analog and weighted elastic, with a tiny scene;
-    returns seconds taken."""
+    """Compile (or load from the numba cache) the forward kernel with a tiny scene
+    (:func:`simulator.samples.tiny_slab`, run with and without shortcuts); returns seconds taken."""
     t0 = time.perf_counter()
-    tiny = {
-        "geometry": {"kind": "slab", "thickness_cm": 0.1, "n_medium": 1.4},
-        "medium": {"scattering_per_cm": 10.0, "absorption_per_cm": 1.0, "anisotropy": 0.5},
-        "source": {"kind": "pencil", "wavelength_nm": 500.0},
-        "spectral_grid": {"start_nm": 500, "stop_nm": 500, "step_nm": 1},
-        "photons": 10,
-    }
+    tiny = tiny_slab()
     simulate({**tiny, "shortcuts": False})
     simulate(tiny)
     return time.perf_counter() - t0

@@ -28,7 +28,7 @@ from .clitools import err, fail, format_validation_error, open_runner
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="fluorosim: spectral Monte Carlo of "
                   "fluorescent, scattering media in slabs and cuvettes.")
 def _read_scene(path: Path):
-    from .scene import Scene
+    from .scene import Scene  # CLI start-up laziness: loaded when the sub-command runs
 
     try:
         text = path.read_text()
@@ -78,14 +78,14 @@ def main() -> None:
 
 
 def _register_subcommands() -> None:
-    from spectra_db.cli import app as dyes_app
+    from spectra_db.cli import app as dyes_app  # CLI start-up laziness: loaded when the sub-command runs
 
     app.add_typer(dyes_app, name="dyes")
-    from service.cli import serve
+    from service.cli import serve  # CLI start-up laziness: loaded when the sub-command runs
 
     app.command("serve")(serve)
 
-    from .calibration.cli import calibrate
+    from .calibration.cli import calibrate  # CLI start-up laziness: loaded when the sub-command runs
 
     app.command("calibrate")(calibrate)
 
@@ -125,7 +125,7 @@ def simulate(
                        ("time_budget_s", time_budget)):
         if value is not None:
             data[key] = value
-    from spectra_db.migrate import DatabaseTooNew
+    from spectra_db.migrate import DatabaseTooNew  # CLI start-up laziness: loaded when the sub-command runs
 
     from .resolve import validate_scene  # CLI start-up laziness: the simulator and the database load on use
 
@@ -140,7 +140,7 @@ def simulate(
 
         if not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
             fail(f"--threads must be between 1 and {numba.config.NUMBA_NUM_THREADS} (got {threads})")
-    from .api import simulate as run
+    from .api import simulate as run  # CLI start-up laziness: loaded when the sub-command runs
 
     runner = open_runner(scheduler)
     bar = _LazyProgress(enabled=progress and err.is_terminal)
@@ -168,7 +168,7 @@ def _write_camera_files(result, output: Path) -> list[Path]:
     """Each camera's arrays (.npz) and sRGB rendering (.png) next to ``output``: OUT.camera-NAME.npz/.png."""
     import re
 
-    from .camera import camera_png
+    from .camera import camera_png  # CLI start-up laziness: loaded when the sub-command runs
 
     written = []
     for name, cam in result.cameras.items():
@@ -193,11 +193,11 @@ def reproduce(
     test_quality: Annotated[bool, typer.Option(hidden=True, help="Tiny photon counts (the test suite).")] = False,
 ) -> None:
     """Reproduce a published experiment: writes figure2.png, figure3.png, summary.json and report.md into --out."""
-    from .reproduce import REPRODUCTIONS
+    from .reproduce import REPRODUCTIONS  # CLI start-up laziness: loaded when the sub-command runs
 
     if name not in REPRODUCTIONS:
         fail(f"unknown experiment {name!r}; use one of {', '.join(REPRODUCTIONS)}")
-    from .reproduce import abdellah2017 as mod
+    from .reproduce import abdellah2017 as mod  # CLI start-up laziness: loaded when the sub-command runs
 
     if quality not in mod.QUALITIES:
         fail(f"--quality must be one of {', '.join(mod.QUALITIES)} (got {quality!r})")

@@ -49,7 +49,7 @@ def open_runner(scheduler: str | None):
         return None
     from rich.markup import escape
 
-    from .runners import RunnerUnavailable, resolve_runner
+    from .runners import RunnerUnavailable, resolve_runner  # CLI start-up laziness: loaded when the sub-command runs
 
     try:
         return resolve_runner(scheduler)[0]

@@ -16,30 +16,13 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+from simulator import samples
 from simulator.cli import app
 from simulator.result import LEDGER_KEYS
 
 FLUOROSIM = Path(sys.executable).with_name("fluorosim")
 
-GOOD = {
-    "geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 1.0], "wall_thickness_cm": 0.1, "n_wall": 1.5,
-                 "n_medium": 1.33},
-    "medium": {
-        "absorption_per_cm": 0.1,
-        "scattering_per_cm": 1.0,
-        "anisotropy": 0.5,
-        "fluorophores": [{
-            "name": "dye", "concentration_M": 1e-5, "quantum_yield": 0.9,
-            "extinction": {"wavelength_nm": [400.0, 450.0, 500.0], "per_M_per_cm": [1e4, 2e4, 1e4]},
-            "emission": {"wavelength_nm": [500.0, 550.0, 600.0], "relative": [0.0, 1.0, 0.0]},
-        }],
-    },
-    "source": {"kind": "pencil", "wavelength_nm": 450.0},
-    "detectors": [{"name": "side", "face": "+y", "aperture_radius_cm": 0.2}, {"name": "through", "face": "+x"}],
-    "spectral_grid": {"start_nm": 400.0, "stop_nm": 700.0, "step_nm": 5.0},
-    "photons": 2000,
-    "seed": 3,
-}
+GOOD = samples.dye_cuvette()
 
 
 def _with(path: str, value):

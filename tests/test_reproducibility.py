@@ -16,7 +16,7 @@ import numba
 import numpy as np
 import pytest
 
-from simulator import simulate
+from simulator import samples, simulate
 from simulator.api import package_version, scene_sha256
 from simulator.estimators.forward import run_forward
 from simulator.kernels.transport import run_chunks
@@ -28,27 +28,7 @@ CHUNK = 500
 N_CHUNKS = 20
 TWO_THREADS = min(2, numba.config.NUMBA_NUM_THREADS)
 
-SCENE = {
-    "geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 1.5], "wall_thickness_cm": 0.125, "n_wall": 1.5,
-                 "n_medium": 1.33},
-    "medium": {
-        "absorption_per_cm": 0.1,
-        "scattering_per_cm": 3.0,
-        "anisotropy": 0.6,
-        "fluorophores": [{
-            "name": "dye", "concentration_M": 5e-5, "quantum_yield": 0.8,
-            "extinction": {"wavelength_nm": [400.0, 450.0, 520.0, 600.0], "per_M_per_cm": [1e4, 1e4, 3e3, 0.0]},
-            "emission": {"wavelength_nm": [480.0, 530.0, 650.0], "relative": [0.0, 1.0, 0.0]},
-        }],
-    },
-    "source": {"kind": "beam", "radius_cm": 0.1, "spectrum": {"wavelength_nm": [440.0, 460.0], "values": [1.0, 1.0]}},
-    "detectors": [{"name": "side", "face": "+y", "aperture_radius_cm": 0.3, "acceptance_half_angle_deg": 20.0},
-                  {"name": "through", "face": "+x"}],
-    "spectral_grid": {"start_nm": 400.0, "stop_nm": 700.0, "step_nm": 2.0},
-    "photons": CHUNK * N_CHUNKS,
-    "chunk_photons": CHUNK,
-    "seed": 42,
-}
+SCENE = samples.beam_cuvette(CHUNK, N_CHUNKS)
 
 
 def _scene(**changes) -> dict:
@@ -124,7 +104,8 @@ def test_scene_hash_is_canonical_and_sensitive(reference):
     reordered["max_interactions_per_photon"] = 10_000_000  # the default, written out
     reordered["geometry"] = dict(reversed(list(SCENE["geometry"].items())))
     reordered["geometry"]["n_outside"] = 1.0  # default
-    assert simulate(reordered, photons=10).provenance.scene_sha256 == simulate(_scene(), photons=10).provenance.scene_sha256
+    assert (simulate(reordered, photons=10).provenance.scene_sha256
+            == simulate(_scene(), photons=10).provenance.scene_sha256)
     # the photons override is part of the hashed scene
     assert simulate(_scene(), photons=10).provenance.scene_sha256 != h
     # sensitive: any change of the physics, the run size or the seeding changes the hash
@@ -168,7 +149,7 @@ def test_longer_run_extends_shorter_run_chunk_by_chunk():
     assert long.chunks == 2 * short.chunks == 20
     # a chunk's tallies do not depend on which other chunks share its kernel call
     both = run_chunks(ki, chunk_states(scene.seed, 0, 20), chunk_sizes(2 * n, CHUNK))
-    for a, b in zip(both, tail):
+    for a, b in zip(both, tail, strict=True):
         assert np.array_equal(a[10:], b)
 
 

@@ -65,10 +65,10 @@ def calibrate(
     """Calibrate the scene's parameters against a measured spectrum (emcee on an emulated forward model)."""
     from pydantic import ValidationError
 
-    from .labdata import LabDataError, read_lab_data
-    from .run import CalibrationError
-    from .run import calibrate as run
-    from .spec import SpecError, load_spec
+    from .labdata import LabDataError, read_lab_data  # CLI start-up laziness: loaded when the sub-command runs
+    from .run import CalibrationError  # CLI start-up laziness: loaded when the sub-command runs
+    from .run import calibrate as run  # CLI start-up laziness: loaded when the sub-command runs
+    from .spec import SpecError, load_spec  # CLI start-up laziness: loaded when the sub-command runs
 
     try:
         model = load_spec(spec)

@@ -36,8 +36,10 @@ import numpy as np
 from scipy.optimize import brentq
 from scipy.stats import qmc
 
+from ..api import scene_sha256
 from ..estimators.forward import run_forward
 from ..lower import lower_scene
+from ..runners import LocalRunner
 from ..scene import Scene
 
 KERNELS = (("thin_plate_spline", 1), ("cubic", 1), ("quintic", 2), ("linear", 0))
@@ -144,8 +146,6 @@ def run_points(z: np.ndarray, seeds: np.ndarray, scene_at: Callable[[np.ndarray]
     With a cluster ``runner`` (:class:`simulator.runners.dask.DaskRunner`) each simulation is one task, all
     submitted at once; the results are those of the local loop (a simulation depends only on its scene and seed).
     """
-    from ..api import scene_sha256
-    from ..runners import LocalRunner
 
     out = []
     shas = []

@@ -14,6 +14,9 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
+from ..api import package_version, scene_sha256, simulate
+from ..clitools import format_validation_error
+from ..runners import resolve_runner
 from .emulator import (
     Emulator,
     EmulatorError,
@@ -144,8 +147,6 @@ def _scene_builder(spec: CalibrationSpec):
         try:
             return spec.scene_at(natural(z))
         except ValidationError as exc:
-            from ..clitools import format_validation_error
-
             raise CalibrationError(f"the scene is invalid at {describe(z)}: "
                                    + "; ".join(format_validation_error(exc))) from None
 
@@ -197,8 +198,6 @@ def build_forward_model(spec: CalibrationSpec, data: LabData, window: slice, *, 
     common_args: dict[str, Any] = {"detector": det, "signal": spec.observable.signal, "bins": window,
                                    "photons": photons, "threads": threads, "progress": progress}
     if design is None:
-        from ..runners import resolve_runner
-
         run_on, owned = resolve_runner(runner, threads)
         try:
             z = design_points(lo, hi, n, base)
@@ -350,8 +349,6 @@ def calibrate(spec: CalibrationSpec | dict | str | Path, data: LabData | str | P
     checks["forward_model_at_best_fit"] = best["emulator_check"]
     checks["passed"] = bool(checks["passed"] and best["chi2"]["passed"] and best["emulator_check"]["passed"])
 
-    from ..api import package_version, scene_sha256
-
     fm = {"kind": "emulator", "design_points": int(em.design.z.shape[0]),
           "holdout_points": int(bundle.holdout.z.shape[0]), "photons": int(em.photons),
           "holdout_photons": int(spec.holdout_photons()), "seeds": em.seeds_mode,
@@ -402,8 +399,6 @@ def calibrate(spec: CalibrationSpec | dict | str | Path, data: LabData | str | P
 
 def _best_fit(spec, layout: Layout, posterior: Posterior, chain: Chain, sel: Selection,
               bundle: ForwardModelBundle, threads, runner=None) -> dict:
-    from ..api import scene_sha256, simulate
-
     z = chain.map_point[None, :]
     natural = layout.to_natural(z)[0]
     phys = natural[: layout.n_physics]

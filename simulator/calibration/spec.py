@@ -39,6 +39,7 @@ from pydantic import (
     model_validator,
 )
 
+from ..clitools import format_validation_error
 from ..resolve import resolve_references
 from ..scene import Scene, has_references
 from .scenepath import PathError, canonical, resolve_path, with_values
@@ -399,8 +400,6 @@ def _field_problem(base: dict, keys: list, value: float) -> str | None:
     try:
         Scene.model_validate(with_values(base, [(keys, value)]))
     except ValidationError as exc:
-        from ..clitools import format_validation_error
-
         return "; ".join(format_validation_error(exc))
     return None
 
