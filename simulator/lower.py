@@ -16,7 +16,7 @@ interpolant over each bin, normalised to the total area.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -151,19 +151,9 @@ def _basis(direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return u, v
 
 
-def lower_scene(scene: Scene) -> KernelInputs:
-    """Turn a validated scene into :class:`KernelInputs`.
-
-    Parameters
-    ----------
-    scene : Scene
-        A validated scene.
-
-    Returns
-    -------
-    KernelInputs
-        Contiguous float64/int64 arrays and Python scalars, ready for :func:`simulator.kernels.transport.run_chunks`.
-    """
+def lower_spectra(scene: Scene) -> dict[str, Any]:
+    """The spectral part of :class:`KernelInputs`: per-wavelength coefficients and interaction CDFs, the
+    fluorophores' quantum yields and emission CDFs, the source's wavelength distribution."""
     grid = scene.spectral_grid
     wl, out_bin, line = kernel_wavelengths(scene)
     coef = medium_coefficients(scene, wl)
@@ -192,7 +182,24 @@ def lower_scene(scene: Scene) -> KernelInputs:
         # photons per nm are proportional to power * lambda
         mass, _ = integrate_bins(sp.wavelength_nm, sp.values, edges, times_x=sp.quantity == "power")
         source_cdf = cdf_of(mass)
+    c = np.ascontiguousarray
+    return {
+        "mu_t": c(mu_t, dtype=np.float64),
+        "interact_cdf": c(cdf.T, dtype=np.float64),
+        "g": c(coef["g"], dtype=np.float64),
+        "inv_wavelength": c(1.0 / wl, dtype=np.float64),
+        "out_bin": c(out_bin, dtype=np.int64),
+        "quantum_yield": c([f.quantum_yield for f in scene.medium.fluorophores], dtype=np.float64).reshape(nf),
+        "emission_cdf": c(emission, dtype=np.float64).reshape(nf, grid.n_bins),
+        "source_cdf": c(source_cdf, dtype=np.float64),
+        "source_line": int(line),
+        "mu_s": c(coef["mu_s"], dtype=np.float64),
+        "mu_a": c(parts[1:].sum(axis=0), dtype=np.float64),
+    }
 
+
+def lower_geometry(scene: Scene) -> dict[str, Any]:
+    """The geometry part of :class:`KernelInputs`: inner (medium) and outer boxes, walls or slides, indices."""
     g = scene.geometry
     inf = math.inf
     n_out = np.ones(6)
@@ -214,8 +221,24 @@ def lower_scene(scene: Scene) -> KernelInputs:
         has_walls = 1 if t > 0 else 0
         n_wall = g.n_wall
         n_out[:] = g.n_outside
+    assert g.n_medium is not None  # Scene validates: given, or from the solvent
+    c = np.ascontiguousarray
+    return {
+        "inner_lo": c(inner_lo, dtype=np.float64),
+        "inner_hi": c(inner_hi, dtype=np.float64),
+        "outer_lo": c(outer_lo, dtype=np.float64),
+        "outer_hi": c(outer_hi, dtype=np.float64),
+        "has_walls": int(has_walls),
+        "slab": int(g.kind == "slab"),
+        "n_medium": float(g.n_medium),
+        "n_wall": float(n_wall),
+        "n_out": c(n_out, dtype=np.float64),
+    }
 
-    face = scene.source.face or g.entry_face
+
+def lower_source(scene: Scene) -> dict[str, Any]:
+    """The source part of :class:`KernelInputs`: entry face, beam axis point, direction and disk basis."""
+    face = scene.source.face or scene.geometry.entry_face
     entry = scene.face_index(face)
     axis, _, sign = scene.face_plane(face)
     src_pos = np.asarray(scene.source.position_cm or scene.default_face_centre(face), dtype=float)
@@ -226,12 +249,26 @@ def lower_scene(scene: Scene) -> KernelInputs:
         src_dir[axis] = -sign
     src_dir /= np.linalg.norm(src_dir)
     su, sv = _basis(src_dir)
+    c = np.ascontiguousarray
+    return {
+        "entry_face": int(entry),
+        "opposite_face": int(entry ^ 1),
+        "src_pos": c(src_pos, dtype=np.float64),
+        "src_dir": c(src_dir, dtype=np.float64),
+        "src_radius": float(scene.source.radius_cm or 0.0),
+        "src_u": c(su, dtype=np.float64),
+        "src_v": c(sv, dtype=np.float64),
+    }
 
+
+def lower_detectors(scene: Scene) -> dict[str, Any]:
+    """The face-detector part of :class:`KernelInputs`: face code, aperture centre and radius squared (inf: the
+    whole face), cosine of the acceptance half-angle."""
     faces = scene.face_detectors
     nd = len(faces)
     det_face = np.zeros(nd, dtype=np.int64)
     det_centre = np.zeros((nd, 3))
-    det_r2 = np.full(nd, inf)
+    det_r2 = np.full(nd, math.inf)
     det_cos_min = np.zeros(nd)
     for k, d in enumerate(faces):
         det_face[k] = scene.face_index(d.face)
@@ -240,7 +277,19 @@ def lower_scene(scene: Scene) -> KernelInputs:
             det_r2[k] = d.aperture_radius_cm**2
         det_cos_min[k] = 0.0 if d.acceptance_half_angle_deg >= 90.0 else math.cos(
             math.radians(d.acceptance_half_angle_deg))
+    c = np.ascontiguousarray
+    return {
+        "det_face": det_face,
+        "det_centre": c(det_centre, dtype=np.float64),
+        "det_r2": c(det_r2, dtype=np.float64),
+        "det_cos_min": c(det_cos_min, dtype=np.float64),
+    }
 
+
+def lower_cameras(scene: Scene) -> dict[str, Any]:
+    """The camera part of :class:`KernelInputs`: lens position and frame, field of view, lens radius squared,
+    image shape, offset of each image in the shared tally, band of each grid bin."""
+    grid = scene.spectral_grid
     cams = scene.cameras
     nc = len(cams)
     cam_pos = np.zeros((nc, 3))
@@ -263,51 +312,48 @@ def lower_scene(scene: Scene) -> KernelInputs:
         cam_offset[k] = cells
         cells += int(np.prod(cam_shape[k]))
         cam_band[k] = np.arange(grid.n_bins) // per_band
-
-    max_fl = UNLIMITED if scene.max_fluorescence_events is None else scene.max_fluorescence_events
     c = np.ascontiguousarray
-    return KernelInputs(
-        mu_t=c(mu_t, dtype=np.float64),
-        interact_cdf=c(cdf.T, dtype=np.float64),
-        g=c(coef["g"], dtype=np.float64),
-        inv_wavelength=c(1.0 / wl, dtype=np.float64),
-        out_bin=c(out_bin, dtype=np.int64),
-        quantum_yield=c([f.quantum_yield for f in scene.medium.fluorophores], dtype=np.float64).reshape(nf),
-        emission_cdf=c(emission, dtype=np.float64).reshape(nf, grid.n_bins),
-        source_cdf=c(source_cdf, dtype=np.float64),
-        source_line=int(line),
-        inner_lo=c(inner_lo, dtype=np.float64),
-        inner_hi=c(inner_hi, dtype=np.float64),
-        outer_lo=c(outer_lo, dtype=np.float64),
-        outer_hi=c(outer_hi, dtype=np.float64),
-        has_walls=int(has_walls),
-        slab=int(g.kind == "slab"),
-        n_medium=float(g.n_medium),  # type: ignore[arg-type]  # Scene validates: set (or from the solvent)
-        n_wall=float(n_wall),
-        n_out=c(n_out, dtype=np.float64),
-        entry_face=int(entry),
-        opposite_face=int(entry ^ 1),
-        src_pos=c(src_pos, dtype=np.float64),
-        src_dir=c(src_dir, dtype=np.float64),
-        src_radius=float(scene.source.radius_cm or 0.0),
-        src_u=c(su, dtype=np.float64),
-        src_v=c(sv, dtype=np.float64),
-        det_face=det_face,
-        det_centre=c(det_centre, dtype=np.float64),
-        det_r2=c(det_r2, dtype=np.float64),
-        det_cos_min=c(det_cos_min, dtype=np.float64),
-        max_fluorescence_events=int(max_fl),
-        max_interactions=int(scene.max_interactions_per_photon),
-        max_interface_streak=int(MAX_INTERFACE_STREAK),
-        cam_pos=c(cam_pos, dtype=np.float64),
-        cam_axis=c(cam_axis, dtype=np.float64),
-        cam_right=c(cam_right, dtype=np.float64),
-        cam_up=c(cam_up, dtype=np.float64),
-        cam_tan=c(cam_tan, dtype=np.float64),
-        cam_lens_r2=c(cam_lens_r2, dtype=np.float64),
-        cam_shape=c(cam_shape, dtype=np.int64),
-        cam_offset=c(cam_offset, dtype=np.int64),
-        cam_band=c(cam_band, dtype=np.int64),
-        mu_s=c(coef["mu_s"], dtype=np.float64),
-        mu_a=c(parts[1:].sum(axis=0), dtype=np.float64),
-    )
+    return {
+        "cam_pos": c(cam_pos, dtype=np.float64),
+        "cam_axis": c(cam_axis, dtype=np.float64),
+        "cam_right": c(cam_right, dtype=np.float64),
+        "cam_up": c(cam_up, dtype=np.float64),
+        "cam_tan": c(cam_tan, dtype=np.float64),
+        "cam_lens_r2": c(cam_lens_r2, dtype=np.float64),
+        "cam_shape": c(cam_shape, dtype=np.int64),
+        "cam_offset": c(cam_offset, dtype=np.int64),
+        "cam_band": c(cam_band, dtype=np.int64),
+    }
+
+
+def lower_limits(scene: Scene) -> dict[str, Any]:
+    """The work bounds of :class:`KernelInputs`: fluorescence events, interactions and interface streak."""
+    max_fl = UNLIMITED if scene.max_fluorescence_events is None else scene.max_fluorescence_events
+    return {
+        "max_fluorescence_events": int(max_fl),
+        "max_interactions": int(scene.max_interactions_per_photon),
+        "max_interface_streak": int(MAX_INTERFACE_STREAK),
+    }
+
+
+LOWERERS = (lower_spectra, lower_geometry, lower_source, lower_detectors, lower_cameras, lower_limits)
+"""The per-component lowerers; their fields together are exactly those of :class:`KernelInputs`."""
+
+
+def lower_scene(scene: Scene) -> KernelInputs:
+    """Turn a validated scene into :class:`KernelInputs` (the fields of every lowerer in :data:`LOWERERS`).
+
+    Parameters
+    ----------
+    scene : Scene
+        A validated scene.
+
+    Returns
+    -------
+    KernelInputs
+        Contiguous float64/int64 arrays and Python scalars, ready for :func:`simulator.kernels.transport.run_chunks`.
+    """
+    fields: dict[str, Any] = {}
+    for lower in LOWERERS:
+        fields.update(lower(scene))
+    return KernelInputs(**fields)

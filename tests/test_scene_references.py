@@ -1,6 +1,7 @@
 """Database lookups are explicit (issue 13): validating a Scene never opens, migrates or seeds a database; dye and
 solvent references are resolved by load_scene / simulate (or the service, with its own repository) before
-validation. Also: the estimator table covers every estimator and kernel the scene model and the planner name."""
+validation. Also the structure around it: the estimator table covers every estimator and kernel the scene model and
+the planner name, and lower_scene is the union of its per-component lowerers."""
 
 from __future__ import annotations
 
@@ -12,8 +13,9 @@ from pydantic import ValidationError
 
 import spectra_db.engine as engine_mod
 import spectra_db.repository as repository_mod
-from simulator import Scene, load_scene
+from simulator import Scene, load_scene, samples
 from simulator.estimators import ESTIMATORS
+from simulator.lower import LOWERERS, KernelInputs
 from simulator.planner import Plan
 from simulator.resolve import validate_scene
 
@@ -96,3 +98,10 @@ def test_every_estimator_and_kernel_has_an_entry():
     assert set(estimators) == {"forward", "path_fluorescence"} and set(kernels) == {"analog", "weighted"}
     # the planner runs path_fluorescence on its own kernel, reported as "analog"; forward on either kernel
     assert set(ESTIMATORS) == {("forward", "analog"), ("forward", "weighted"), ("path_fluorescence", "analog")}
+
+
+def test_the_lowerers_fill_every_kernel_input_once():
+    """lower_scene is the union of its per-component lowerers: each KernelInputs field comes from exactly one."""
+    scene = Scene.model_validate(samples.beam_cuvette())
+    names = [name for lower in LOWERERS for name in lower(scene)]
+    assert sorted(names) == sorted(KernelInputs._fields) and len(names) == len(set(names))
