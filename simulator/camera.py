@@ -106,17 +106,16 @@ class CameraResult(BaseModel):
         """(height, width) étendue of each pixel between the lens and the scene, cm^2 sr."""
         return pixel_etendue_cm2_sr(self.tan_half_fov, self.pixels, self.lens_radius_cm)
 
-    def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """counts, fluorescence_counts, xyz, fluorescence_xyz, energy_per_count; an error when not loaded."""
-        arrays = (self.counts, self.fluorescence_counts, self.xyz, self.fluorescence_xyz, self.energy_per_count)
-        if self.counts is None or any(a is None for a in arrays):
+    def _arrays(self, *names: str) -> list[np.ndarray]:
+        """The image arrays ``names`` (attribute names); an error when the counts are not loaded."""
+        if self.counts is None:
             raise ValueError(f"camera '{self.name}': the image arrays are not loaded (results read from JSON carry "
                              "only the summary; load the .npz)")
-        return arrays  # type: ignore[return-value]  # none is None (checked above)
+        return [getattr(self, name) for name in names]
 
     def spectral_radiance(self, fluorescence_only: bool = False) -> np.ndarray:
         """(height, width, bands) spectral radiance, W sr^-1 m^-2 nm^-1 per W of source power."""
-        counts, fl_counts, _, _, energy_per_count = self._arrays()
+        counts, fl_counts, energy_per_count = self._arrays("counts", "fluorescence_counts", "energy_per_count")
         fl = fl_counts.astype(float)
         energy = fl * energy_per_count[1]
         if not fluorescence_only:
@@ -127,11 +126,12 @@ class CameraResult(BaseModel):
     def save_npz(self, path: str | Path) -> Path:
         """Write the image arrays and band edges to ``path`` (numpy .npz; keys as the attribute names)."""
         path = Path(path)
-        counts, fl_counts, xyz, fl_xyz, energy_per_count = self._arrays()
-        np.savez_compressed(path, counts=counts, fluorescence_counts=fl_counts,
-                            band_edges_nm=np.asarray(self.band_edges_nm), xyz=xyz,
-                            fluorescence_xyz=fl_xyz, etendue_cm2_sr=self.etendue_cm2_sr(),
-                            energy_per_count=energy_per_count, launched_photons=self.launched_photons)
+        np.savez_compressed(path, counts=self.counts, fluorescence_counts=self.fluorescence_counts,  # type: ignore[arg-type]
+                            band_edges_nm=np.asarray(self.band_edges_nm), xyz=self.xyz,  # type: ignore[arg-type]
+                            fluorescence_xyz=self.fluorescence_xyz,  # type: ignore[arg-type]
+                            etendue_cm2_sr=self.etendue_cm2_sr(),
+                            energy_per_count=self.energy_per_count,  # type: ignore[arg-type]
+                            launched_photons=self.launched_photons)
         return path
 
 
@@ -207,11 +207,10 @@ def camera_png(camera: CameraResult, path: str | Path, *, fluorescence_only: boo
     The exposure (unless ``factor`` is given) maps the 99th percentile of the image's luminance over its lit
     pixels to 1; the factor, its definition and the units of XYZ are written into the PNG's text chunks.
     """
-    _, _, all_xyz, fl_xyz, _ = camera._arrays()
-    xyz = fl_xyz if fluorescence_only else all_xyz
+    xyz = camera.fluorescence_xyz if fluorescence_only else camera.xyz
     if factor is None:
-        factor = exposure_factor([xyz])
-    srgb = xyz_to_srgb(xyz, factor)
+        factor = exposure_factor([xyz])  # type: ignore[list-item]  # set by camera_results (None: JSON-loaded)
+    srgb = xyz_to_srgb(xyz, factor)  # type: ignore[arg-type]
     text = {
         "Software": "fluorosim",
         "Title": f"camera '{camera.name}' ({'fluorescence only' if fluorescence_only else 'all light'})",
