@@ -34,7 +34,7 @@ FLUOR = {
 }
 
 SCENES = {
-    # tests/test_bad_scenes.py GOOD
+    # tests/simulator/test_bad_scenes.py GOOD
     "bad_scenes_good": {
         "geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 1.0], "wall_thickness_cm": 0.1, "n_wall": 1.5,
                      "n_medium": 1.33},
@@ -45,7 +45,7 @@ SCENES = {
         "photons": 2000,
         "seed": 3,
     },
-    # tests/test_reproducibility.py SCENE
+    # tests/simulator/test_reproducibility.py SCENE
     "reproducibility": {
         "geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 1.5], "wall_thickness_cm": 0.125, "n_wall": 1.5,
                      "n_medium": 1.33},
@@ -66,7 +66,7 @@ SCENES = {
         "chunk_photons": 500,
         "seed": 42,
     },
-    # tests/test_camera.py _clear_cube (fewer photons)
+    # tests/simulator/test_camera.py _clear_cube (fewer photons)
     "camera_clear_cube": {
         "geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 1.0], "wall_thickness_cm": 0.0,
                      "n_medium": 1.0, "n_outside": 1.0},
@@ -85,7 +85,7 @@ SCENES = {
         "photons": 20000,
         "seed": 11,
     },
-    # tests/test_camera.py _oblique_scene (fewer photons)
+    # tests/simulator/test_camera.py _oblique_scene (fewer photons)
     "camera_oblique": {
         "geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 2.0], "wall_thickness_cm": 0.1,
                      "n_wall": 1.5, "n_medium": 1.33},

@@ -7,7 +7,7 @@ seconds, the error it reported and the error it had against the reference.
 
 Setups
 ------
-* MCML slab (van de Hulst's tables, as in tests/test_slab_adding_doubling.py): the diffuse reflectance,
+* MCML slab (van de Hulst's tables, as in tests/simulator/test_slab_adding_doubling.py): the diffuse reflectance,
   reference 0.09739 (exact to its 5 decimals). Forward only (it has no fluorescence), on the analog kernel
   (the planner's choice in a scattering medium) and on the weighted elastic kernel (``elastic_kernel: weighted``).
 * The paper's EGFP cuvette (``fluorosim reproduce abdellah2017``'s scene at 0.06 mol/L in Intralipid): the side
@@ -15,7 +15,7 @@ Setups
   a long forward run (``--reference-photons``), whose own error is printed and subtracted in quadrature.
 * A dilute fluorescein cuvette (1e-6 M in ethanol, clear, 1 cm, 490 nm): the side detector's fluorescence;
   reference a long path-fluorescence run (``--reference-paths``; that estimator is ~25x faster here, and its
-  agreement with the forward one is tested in tests/test_path_fluorescence.py).
+  agreement with the forward one is tested in tests/simulator/test_path_fluorescence.py).
 
 Besides the RMS error, each row reports how often the run's own reported standard error covered its actual
 error (|x - ref| <= se; about 68% for a Gaussian estimate, a little less here because the reference has an error

@@ -2,7 +2,7 @@
 
 For every effect the plan says whether it is modelled, why, and, where it is left out, an estimate of the size of
 what was left out relative to the detected signal, against the run's target error. Shortcuts change only how a
-scene is computed, never what it means; each is tested against the full model (tests/test_planner.py).
+scene is computed, never what it means; each is tested against the full model (tests/simulator/test_planner.py).
 
 Decisions
 ---------

@@ -57,7 +57,7 @@ def scattering_slab(chunk_photons: int = 16_384) -> Scene:
 
 def dye_cuvette() -> Scene:
     """A glass cuvette of a weakly scattering dye solution, a pencil beam at 450 nm, a side aperture and the
-    through face; 2000 photons (tests/test_bad_scenes.py mutates it field by field)."""
+    through face; 2000 photons (tests/simulator/test_bad_scenes.py mutates it field by field)."""
     return {
         "geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 1.0], "wall_thickness_cm": 0.1, "n_wall": 1.5,
                      "n_medium": 1.33},
@@ -82,7 +82,7 @@ def dye_cuvette() -> Scene:
 def beam_cuvette(chunk_photons: int = 500, chunks: int = 20) -> Scene:
     """A scattering dye solution in a glass cuvette lit by a top-hat beam with a 440-460 nm spectrum, a side
     aperture with a 20-degree acceptance cone and the through face; ``chunks`` chunks of ``chunk_photons``
-    (tests/test_reproducibility.py, tests/test_dask_runner.py)."""
+    (tests/simulator/test_reproducibility.py, tests/simulator/test_dask_runner.py)."""
     return {
         "geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 1.5], "wall_thickness_cm": 0.125, "n_wall": 1.5,
                      "n_medium": 1.33},

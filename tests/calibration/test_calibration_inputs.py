@@ -240,7 +240,7 @@ def test_paths_resolve_power_laws_and_names():
 def test_example_spec_validates():
     from pathlib import Path
 
-    spec = load_spec(Path(__file__).parent.parent / "examples" / "calibration" / "egfp_spec.json")
+    spec = load_spec(Path(__file__).resolve().parents[2] / "examples" / "calibration" / "egfp_spec.json")
     assert [p.name for p in spec.parameters] == ["concentration_M", "scattering_per_cm"]
     assert spec.parameter_keys()[1] == ["medium", "scattering_per_cm", "at_500nm_per_cm"]
 

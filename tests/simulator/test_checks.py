@@ -37,7 +37,7 @@ from simulator.lower import lower_scene
 from simulator.result import SimulationResult
 from simulator.scene import Scene
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "fluorescein_cuvette.json"
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "fluorescein_cuvette.json"
 GRID = {"start_nm": 400.0, "stop_nm": 700.0, "step_nm": 2.0}
 STEP = GRID["step_nm"]
 LAMBDA_X = 450.0

@@ -207,7 +207,7 @@ def oblique(tmp_path_factory):
     so the comparison holds even when the test run itself is limited to one numba thread)."""
     one = simulate(_oblique_scene(), threads=1)
     out = tmp_path_factory.mktemp("two") / "two.npz"
-    root = str(Path(__file__).resolve().parents[1])
+    root = str(Path(__file__).resolve().parents[2])
     env = {**os.environ, "NUMBA_NUM_THREADS": "2",
            "PYTHONPATH": os.pathsep.join([root, *filter(None, [os.environ.get("PYTHONPATH")])])}
     proc = subprocess.run([sys.executable, "-c", TWO_THREADS_SCRIPT, json.dumps(_oblique_scene()), str(out)],

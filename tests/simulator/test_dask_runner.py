@@ -22,7 +22,7 @@ import pytest
 from distributed import Client, LocalCluster
 
 from service.worker import PATH_WARMUP_SCENE
-from simulator import simulate
+from simulator import samples, simulate
 from simulator.calibration.emulator import run_points
 from simulator.estimators.driver import chunk_range
 from simulator.kernels.transport import run_chunks
@@ -31,7 +31,8 @@ from simulator.runners import PER_CHUNK, RunnerUnavailable, resolve_runner
 from simulator.runners.dask import DaskRunner, _DaskKernel, task_ranges
 from simulator.scene import Scene
 from simulator.seeding import chunk_states
-from tests.test_reproducibility import SCENE
+
+SCENE = samples.beam_cuvette()  # tests/simulator/test_reproducibility.py's scene
 
 PATH_SCENE = {**PATH_WARMUP_SCENE, "photons": 30_000, "chunk_photons": 500}  # the service's path warm-up scene
 
@@ -49,8 +50,9 @@ def _payload(result) -> str:
 
 def _chunk_tasks(client) -> list:
     """Chunk and call tasks the scheduler still knows of."""
+    prefixes = ("fluorosim-chunks", "fluorosim-call")
     return client.run_on_scheduler(lambda dask_scheduler: [k for k in dask_scheduler.tasks
-                                                           if str(k).startswith(("fluorosim-chunks", "fluorosim-call"))])
+                                                           if str(k).startswith(prefixes)])
 
 
 def _wait_no_tasks(client, timeout=10.0) -> list:
@@ -95,7 +97,7 @@ def test_a_run_leaves_nothing_on_the_cluster(client):
 
 
 def test_weighted_elastic_run_is_bit_identical_on_the_cluster(client):
-    from tests.test_shortcuts import SCENES
+    from test_shortcuts import SCENES  # a sibling test module (tests/simulator is on sys.path)
 
     scene = {**SCENES["cuvette_lamp_dye_qy0"], "photons": 20_000, "chunk_photons": 1000}
     local = simulate(scene)
