@@ -451,6 +451,9 @@ class SpectralGrid(StrictModel):
         if self.stop_nm < self.start_nm:
             raise ValueError("'stop_nm' must be >= 'start_nm'")
         n = (self.stop_nm - self.start_nm) / self.step_nm
+        if not math.isfinite(n):  # a step of ~1e-320 nm overflows the bin count
+            raise ValueError(f"'step_nm' {self.step_nm:g} is too small: the grid would have more than {MAX_BINS} "
+                             "bins")
         if abs(n - round(n)) > 1e-6 * max(1.0, n):
             raise ValueError("'stop_nm' - 'start_nm' must be a whole number of 'step_nm'")
         if round(n) + 1 > MAX_BINS:
