@@ -41,7 +41,9 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from .scene import integrate_bins
+from .checks import mean_launched_energy
+from .spectral import integrate_bins
+from .stats import binomial_stderr
 
 LUMINOUS_EFFICACY_LM_PER_W = 683.0
 EXPOSURE_PERCENTILE = 99.0
@@ -104,25 +106,32 @@ class CameraResult(BaseModel):
         """(height, width) étendue of each pixel between the lens and the scene, cm^2 sr."""
         return pixel_etendue_cm2_sr(self.tan_half_fov, self.pixels, self.lens_radius_cm)
 
-    def spectral_radiance(self, fluorescence_only: bool = False) -> np.ndarray:
-        """(height, width, bands) spectral radiance, W sr^-1 m^-2 nm^-1 per W of source power."""
+    def _arrays(self, *names: str) -> list[np.ndarray]:
+        """The image arrays ``names`` (attribute names); an error when the counts are not loaded."""
         if self.counts is None:
             raise ValueError(f"camera '{self.name}': the image arrays are not loaded (results read from JSON carry "
                              "only the summary; load the .npz)")
-        fl = self.fluorescence_counts.astype(float)
-        energy = fl * self.energy_per_count[1]
+        return [getattr(self, name) for name in names]
+
+    def spectral_radiance(self, fluorescence_only: bool = False) -> np.ndarray:
+        """(height, width, bands) spectral radiance, W sr^-1 m^-2 nm^-1 per W of source power."""
+        counts, fl_counts, energy_per_count = self._arrays("counts", "fluorescence_counts", "energy_per_count")
+        fl = fl_counts.astype(float)
+        energy = fl * energy_per_count[1]
         if not fluorescence_only:
-            energy = energy + (self.counts - self.fluorescence_counts) * self.energy_per_count[0]
+            energy = energy + (counts - fl_counts) * energy_per_count[0]
         g_m2 = self.etendue_cm2_sr() * 1e-4
         return energy / (self.launched_photons * g_m2[:, :, None] * self.band_widths_nm[None, None, :])
 
     def save_npz(self, path: str | Path) -> Path:
         """Write the image arrays and band edges to ``path`` (numpy .npz; keys as the attribute names)."""
         path = Path(path)
-        np.savez_compressed(path, counts=self.counts, fluorescence_counts=self.fluorescence_counts,
-                            band_edges_nm=np.asarray(self.band_edges_nm), xyz=self.xyz,
-                            fluorescence_xyz=self.fluorescence_xyz, etendue_cm2_sr=self.etendue_cm2_sr(),
-                            energy_per_count=self.energy_per_count, launched_photons=self.launched_photons)
+        np.savez_compressed(path, counts=self.counts, fluorescence_counts=self.fluorescence_counts,  # type: ignore[arg-type]
+                            band_edges_nm=np.asarray(self.band_edges_nm), xyz=self.xyz,  # type: ignore[arg-type]
+                            fluorescence_xyz=self.fluorescence_xyz,  # type: ignore[arg-type]
+                            etendue_cm2_sr=self.etendue_cm2_sr(),
+                            energy_per_count=self.energy_per_count,  # type: ignore[arg-type]
+                            launched_photons=self.launched_photons)
         return path
 
 
@@ -200,8 +209,8 @@ def camera_png(camera: CameraResult, path: str | Path, *, fluorescence_only: boo
     """
     xyz = camera.fluorescence_xyz if fluorescence_only else camera.xyz
     if factor is None:
-        factor = exposure_factor([xyz])
-    srgb = xyz_to_srgb(xyz, factor)
+        factor = exposure_factor([xyz])  # type: ignore[list-item]  # set by camera_results (None: JSON-loaded)
+    srgb = xyz_to_srgb(xyz, factor)  # type: ignore[arg-type]
     text = {
         "Software": "fluorosim",
         "Title": f"camera '{camera.name}' ({'fluorescence only' if fluorescence_only else 'all light'})",
@@ -218,8 +227,6 @@ def camera_results(scene, ki, tally) -> dict[str, CameraResult]:
     cams = scene.cameras
     if not cams:
         return {}
-    from .checks import mean_launched_energy
-    from .result import binomial_stderr
 
     n = tally.photons
     image = tally.cam_image

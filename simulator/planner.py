@@ -2,14 +2,14 @@
 
 For every effect the plan says whether it is modelled, why, and, where it is left out, an estimate of the size of
 what was left out relative to the detected signal, against the run's target error. Shortcuts change only how a
-scene is computed, never what it means; each is tested against the full model (tests/test_planner.py).
+scene is computed, never what it means; each is tested against the full model (tests/simulator/test_planner.py).
 
 Decisions
 ---------
 * **Fluorescence** is modelled when a fluorophore with a non-zero quantum yield absorbs at a source wavelength
   (and ``max_fluorescence_events`` is not 0). Otherwise the run is elastic, and where the medium does not scatter
   (unless the scene has a camera, whose images count photons, or ``shortcuts`` is false, or ``elastic_kernel``
-  says otherwise) it runs on the weighted elastic kernel (:mod:`simulator.kernels.elastic`): absorption is
+  says otherwise) it runs on the weighted elastic kernel (:mod:`simulator.kernels.weighted`): absorption is
   carried as the packet's weight instead of ending it. In scattering media that kernel measured 0.05x-1.0x the
   analog one's speed to a given error (bench/shortcuts.py), so there it runs only when ``elastic_kernel`` is
   ``"weighted"``.
@@ -61,9 +61,11 @@ class Plan(BaseModel):
     items: list[PlanItem]
     shortcuts: list[str]
     """Scene changes the planner made (e.g. ``max_fluorescence_events: 1``) and the kernel it chose."""
-    kernel: Literal["analog", "weighted_elastic"] = "analog"
-    """The forward kernel that runs the scene: ``"analog"`` (simulator/kernels/transport.py) or
-    ``"weighted_elastic"`` (simulator/kernels/elastic.py); for estimator ``path_fluorescence``, ``"analog"``."""
+    kernel: Literal["analog", "weighted"] = "analog"
+    """The forward kernel that runs the scene: ``"analog"`` (simulator/kernels/transport.py) or ``"weighted"``
+    (simulator/kernels/weighted.py, the scene's ``elastic_kernel: "weighted"``); for estimator
+    ``path_fluorescence``, ``"analog"``. With ``scene.estimator`` it picks the estimator
+    (:data:`simulator.estimators.ESTIMATORS`)."""
 
 
 def _target(scene) -> float | None:
@@ -132,7 +134,7 @@ def plan_scene(scene, ki) -> tuple[Plan, dict]:
                else "no fluorophores")
         items.append(PlanItem(effect="fluorescence", modelled=False, reason=f"elastic run: {why}",
                               left_out_estimate=0.0))
-    kernel = "analog"
+    kernel: Literal["analog", "weighted"] = "analog"
     scattering = bool(np.any(ki.mu_s > 0))
     if not fluorescence and scene.estimator == "forward":
         if not scene.shortcuts:
@@ -146,7 +148,7 @@ def plan_scene(scene, ki) -> tuple[Plan, dict]:
                        "speed to a given error (bench/shortcuts.py); elastic_kernel 'weighted' forces it")
         else:
             why_not = None
-            kernel = "weighted_elastic"
+            kernel = "weighted"
             why = "elastic_kernel is 'weighted'" if scene.elastic_kernel == "weighted" else "nothing fluoresces"
             shortcuts.append(f"weighted elastic kernel (absorption as weight, roulette; {why})")
         if why_not:
@@ -154,7 +156,7 @@ def plan_scene(scene, ki) -> tuple[Plan, dict]:
                                   reason=f"analog kernel: {why_not}", left_out_estimate=0.0))
     if scattering:
         reason = "mu_s > 0 at used wavelengths"
-    elif kernel == "weighted_elastic":
+    elif kernel == "weighted":
         reason = "mu_s = 0: every flight is an exact Beer-Lambert flight to the next surface (weight exp(-mu_a L))"
     else:
         reason = "mu_s = 0: straight flights to the next surface; the analog kernel samples the absorption point"

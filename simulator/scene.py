@@ -31,6 +31,8 @@ from typing import Annotated, Any, ClassVar, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator, model_validator
 
+from .spectral import integrate_bins
+
 MAX_COEFFICIENT_PER_CM = 1e8
 MAX_SPECTRUM_POINTS = 200_000
 WAVELENGTH_RANGE_NM = (100.0, 100_000.0)
@@ -47,6 +49,36 @@ def _is_none(value: Any) -> bool:
     """``exclude_if`` of the instrument-model fields: left out of dumps when absent, so the scenes that do not use
     them keep their JSON and ``scene_sha256``."""
     return value is None
+
+
+SPECTRUM_KEYS = ("extinction", "emission")
+"""The inline spectra of a fluorophore; one named by ``dye`` without them is a reference still to be resolved."""
+
+
+def has_references(data: dict) -> bool:
+    """Whether a raw scene dict names a dye, a solvent or a detector responsivity that still has to be looked up."""
+    return first_reference(data) is not None
+
+
+def first_reference(data: dict) -> tuple[str, str] | None:
+    """The field and id of the first unresolved dye, solvent or responsivity reference of a raw scene dict, or
+    None."""
+    dets = data.get("detectors")
+    if isinstance(dets, list):
+        for i, d in enumerate(dets):
+            if isinstance(d, dict) and isinstance(d.get("responsivity"), str):
+                return f"detectors.{i}.responsivity", d["responsivity"]
+    medium = data.get("medium")
+    if not isinstance(medium, dict):
+        return None
+    fls = medium.get("fluorophores")
+    if isinstance(fls, list):
+        for i, f in enumerate(fls):
+            if isinstance(f, dict) and f.get("dye") is not None and not all(k in f for k in SPECTRUM_KEYS):
+                return f"medium.fluorophores.{i}.dye", str(f["dye"])
+    if medium.get("solvent") is not None and medium.get("solvent_absorption_per_cm") is None:
+        return "medium.solvent", str(medium["solvent"])
+    return None
 
 
 class StrictModel(BaseModel):
@@ -405,7 +437,8 @@ MAX_CAMERA_EVENTS_PER_CHUNK = 2**22
 
 def _unit(v: tuple[float, ...]) -> tuple[float, float, float]:
     n = math.sqrt(sum(c * c for c in v))
-    return tuple(c / n for c in v)
+    x, y, z = (c / n for c in v)
+    return x, y, z
 
 
 class CameraDetector(StrictModel):
@@ -434,20 +467,20 @@ class CameraDetector(StrictModel):
 
     @model_validator(mode="after")
     def _axes(self):
-        axis = tuple(b - a for a, b in zip(self.position_cm, self.look_at_cm))
+        axis = tuple(b - a for a, b in zip(self.position_cm, self.look_at_cm, strict=False))
         if not math.sqrt(sum(c * c for c in axis)) > 1e-9:
             raise ValueError("look_at_cm must differ from position_cm (they define the view axis)")
         if self.up is not None:
             if not math.sqrt(sum(c * c for c in self.up)) > 1e-12:
                 raise ValueError("up must be a non-zero vector")
             a, u = _unit(axis), _unit(self.up)
-            if abs(sum(x * y for x, y in zip(a, u))) > 1.0 - 1e-9:
+            if abs(sum(x * y for x, y in zip(a, u, strict=False))) > 1.0 - 1e-9:
                 raise ValueError("up must not be parallel to the view axis (look_at_cm - position_cm)")
         return self
 
     def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Unit view axis (towards ``look_at_cm``), image right and image up vectors (right-handed)."""
-        axis = np.asarray(_unit(tuple(b - a for a, b in zip(self.position_cm, self.look_at_cm))))
+        axis = np.asarray(_unit(tuple(b - a for a, b in zip(self.position_cm, self.look_at_cm, strict=False))))
         if self.up is not None:
             up = np.asarray(_unit(self.up))
         else:
@@ -482,6 +515,9 @@ class SpectralGrid(StrictModel):
         if self.stop_nm < self.start_nm:
             raise ValueError("'stop_nm' must be >= 'start_nm'")
         n = (self.stop_nm - self.start_nm) / self.step_nm
+        if not math.isfinite(n):  # a step of ~1e-320 nm overflows the bin count
+            raise ValueError(f"'step_nm' {self.step_nm:g} is too small: the grid would have more than {MAX_BINS} "
+                             "bins")
         if abs(n - round(n)) > 1e-6 * max(1.0, n):
             raise ValueError("'stop_nm' - 'start_nm' must be a whole number of 'step_nm'")
         if round(n) + 1 > MAX_BINS:
@@ -509,51 +545,6 @@ class SpectralGrid(StrictModel):
         if i == self.n_bins and abs(wavelength_nm - (self.stop_nm + 0.5 * self.step_nm)) < 1e-9:
             i -= 1
         return i if 0 <= i < self.n_bins else None
-
-
-def integrate_bins(xp: list[float], fp: list[float], edges: np.ndarray, *, times_x: bool = False
-                   ) -> tuple[np.ndarray, float]:
-    """Integrate the piecewise-linear interpolant of ``(xp, fp)`` (zero outside) over each bin.
-
-    Parameters
-    ----------
-    xp, fp : sequence of float
-        Tabulated abscissae (strictly increasing) and values.
-    edges : ndarray
-        Bin edges, increasing.
-    times_x : bool
-        Integrate ``f(x) * x`` instead of ``f(x)`` (exactly: the integrand is quadratic on each segment); used to
-        turn a spectral power distribution into photons per bin.
-
-    Returns
-    -------
-    per_bin : ndarray
-        Integral over each bin, ``len(edges) - 1`` values.
-    total : float
-        Integral over the whole tabulated range.
-    """
-    x = np.asarray(xp, dtype=float)
-    f = np.asarray(fp, dtype=float)
-    slope_all = np.diff(f) / np.diff(x)
-
-    def segment(i: np.ndarray, dx: np.ndarray) -> np.ndarray:
-        # integral over [x_i, x_i + dx] of f_i + s t (times x_i + t when times_x)
-        fi, si = f[i], slope_all[i]
-        if not times_x:
-            return fi * dx + 0.5 * si * dx * dx
-        xi = x[i]
-        return fi * xi * dx + 0.5 * (fi + si * xi) * dx * dx + si * dx**3 / 3.0
-
-    seg = np.arange(len(x) - 1)
-    cum = np.concatenate(([0.0], np.cumsum(segment(seg, np.diff(x)))))
-
-    def antiderivative(e: np.ndarray) -> np.ndarray:
-        e = np.clip(e, x[0], x[-1])
-        i = np.clip(np.searchsorted(x, e, side="right") - 1, 0, len(x) - 2)
-        return cum[i] + segment(i, e - x[i])
-
-    big = antiderivative(np.asarray(edges, dtype=float))
-    return np.diff(big), float(cum[-1])
 
 
 class Target(StrictModel):
@@ -610,11 +601,13 @@ class Scene(StrictModel):
     # ------------------------------------------------------------------ cross-field checks
     @model_validator(mode="before")
     @classmethod
-    def _resolve_references(cls, data):
-        from .resolve import has_references, resolve_references
-
+    def _refuse_references(cls, data):
+        # validation never opens a database: references are resolved before it (simulator.resolve)
         if isinstance(data, dict) and has_references(data):
-            return resolve_references(data)
+            field, ref = first_reference(data)
+            raise ValueError(f"{field}: '{ref}' names a spectra-database record that has not been looked up; "
+                             "load the scene with simulator.load_scene (or simulator.resolve.validate_scene), "
+                             "which resolves it, instead of validating the Scene model directly")
         return data
 
     @model_validator(mode="after")
@@ -722,7 +715,7 @@ class Scene(StrictModel):
             raise ValueError("estimator 'path_fluorescence' starts its paths at the detectors: give at least one")
         if self.geometry.kind == "slab":
             for i, d in enumerate(self.detectors):
-                if d.aperture_radius_cm is None:
+                if isinstance(d, Detector) and d.aperture_radius_cm is None:
                     raise ValueError(
                         f"detectors.{i}.aperture_radius_cm: required with estimator 'path_fluorescence' on a slab "
                         "(paths start on the aperture; a whole infinite face has no finite area)"
@@ -874,15 +867,18 @@ class Scene(StrictModel):
     def _on_face(self, point: FacePoint, face: str) -> Vector3:
         """A 3-vector for a point given in 3-D or by its two in-plane coordinates on ``face``'s outer plane."""
         if len(point) == 3:
-            return tuple(float(c) for c in point)
+            x, y, z = (float(c) for c in point)
+            return x, y, z
         axis, plane, _ = self.face_plane(face)
         others = iter(point)
-        return tuple(plane if a == axis else float(next(others)) for a in range(3))
+        x, y, z = (plane if a == axis else float(next(others)) for a in range(3))
+        return x, y, z
 
     def default_face_centre(self, face: str) -> Vector3:
         """Centre of the outer surface of ``face`` (cm)."""
         axis, plane, _ = self.face_plane(face)
-        return tuple(plane if a == axis else 0.0 for a in range(3))
+        x, y, z = (plane if a == axis else 0.0 for a in range(3))
+        return x, y, z
 
     def used_wavelengths_nm(self) -> np.ndarray:
         """Wavelengths a photon can carry: the source line or spectrum's bins, and the fluorescence bins."""
@@ -897,6 +893,7 @@ class Scene(StrictModel):
                 reach = self.source.bandpass_nm + 0.5 * grid.step_nm
                 extra.extend((self.source.wavelength_nm - reach, self.source.wavelength_nm + reach))
         else:
+            assert self.source.spectrum is not None  # Source validates: a line or a spectrum
             mass, _ = integrate_bins(self.source.spectrum.wavelength_nm, self.source.spectrum.values, grid.edges_nm)
             used |= mass > 0
         if self.max_fluorescence_events != 0:
@@ -911,6 +908,7 @@ class Scene(StrictModel):
         # a line (or band) outside the grid is valid: the grid is what detectors record (simulator/instrument.py
         # carries the light on a grid widened to the band, and records only the scene's own bins)
         if src.wavelength_nm is None:
+            assert src.spectrum is not None  # Source validates: a line or a spectrum
             self._check_inside_grid(src.spectrum.wavelength_nm, src.spectrum.values, "source.spectrum")
         if self.max_fluorescence_events != 0:
             for i, f in enumerate(self.medium.fluorophores):

@@ -1,4 +1,5 @@
-"""``fluorosim calibrate SPEC.json DATA.csv --out DIR``: the command-line face of :func:`~simulator.calibration.calibrate`.
+"""``fluorosim calibrate SPEC.json DATA.csv --out DIR``: the command-line face of
+:func:`~simulator.calibration.calibrate`.
 
 Bad input (spec, data, an ``--out`` folder holding another calibration's chain) exits with status 2 and one line
 per problem naming the field or line and the limit.
@@ -8,7 +9,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -20,7 +21,7 @@ class _StageProgress:
 
     def __init__(self, enabled: bool):
         self.enabled = enabled
-        self.bar = None
+        self.bar: Any = None  # a rich Progress, imported on first use (CLI start-up laziness)
         self.tasks: dict[str, int] = {}
 
     def __call__(self, stage: str, done: int, total: int) -> None:
@@ -64,10 +65,10 @@ def calibrate(
     """Calibrate the scene's parameters against a measured spectrum (emcee on an emulated forward model)."""
     from pydantic import ValidationError
 
-    from .labdata import LabDataError, read_lab_data
-    from .run import CalibrationError
-    from .run import calibrate as run
-    from .spec import SpecError, load_spec
+    from .labdata import LabDataError, read_lab_data  # CLI start-up laziness: loaded when the sub-command runs
+    from .run import CalibrationError  # CLI start-up laziness: loaded when the sub-command runs
+    from .run import calibrate as run  # CLI start-up laziness: loaded when the sub-command runs
+    from .spec import SpecError, load_spec  # CLI start-up laziness: loaded when the sub-command runs
 
     try:
         model = load_spec(spec)
@@ -104,5 +105,6 @@ def calibrate(
     err.print(f"wrote {out}/summary.json: {state} after {d['steps']:,} steps; {n_sim} full simulation"
               f"{'s' if n_sim != 1 else ''} this run; emulator sd x{inflation['shape_per_bin']:.2f} (shape), "
               f"x{inflation['level']:.2f} (level), extra relative error {100 * extra['shape_per_bin']:.2g}% / "
-              f"{100 * extra['level']:.2g}%; reduced chi-square {result.summary['best_fit']['reduced_chi_square']:.3g}; "
+              f"{100 * extra['level']:.2g}%; reduced chi-square "
+              f"{result.summary['best_fit']['reduced_chi_square']:.3g}; "
               f"{time.perf_counter() - t0:.1f} s", highlight=False)

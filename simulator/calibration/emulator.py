@@ -36,8 +36,10 @@ import numpy as np
 from scipy.optimize import brentq
 from scipy.stats import qmc
 
+from ..api import scene_sha256
 from ..estimators.forward import run_forward
 from ..lower import lower_scene
+from ..runners import LocalRunner
 from ..scene import Scene
 
 KERNELS = (("thin_plate_spline", 1), ("cubic", 1), ("quintic", 2), ("linear", 0))
@@ -144,8 +146,6 @@ def run_points(z: np.ndarray, seeds: np.ndarray, scene_at: Callable[[np.ndarray]
     With a cluster ``runner`` (:class:`simulator.runners.dask.DaskRunner`) each simulation is one task, all
     submitted at once; the results are those of the local loop (a simulation depends only on its scene and seed).
     """
-    from ..api import scene_sha256
-    from ..runners import LocalRunner
 
     out = []
     shas = []
@@ -354,7 +354,8 @@ class Emulator:
 
         cv: dict = {}
         if choice is None:
-            best_shape, best_total = (np.inf, None), (np.inf, None)
+            best_shape: tuple[float, tuple | None] = (np.inf, None)
+            best_total: tuple[float, tuple | None] = (np.inf, None)
             centred = shape - mean
             for kernel, degree, s in _candidates(u.shape[1], n):
                 w = _loo_weights(u, kernel, degree, s)
@@ -412,6 +413,7 @@ class Emulator:
         """Band total ``T``, shape ``S`` and their Monte Carlo variances (``Var S`` per bin, ``Var log T``) at ``z``."""
         z = np.atleast_2d(np.asarray(z, dtype=float))
         u = (z - self.lo) / (self.hi - self.lo)
+        assert self._w_shape is not None and self._w_total is not None  # set by Emulator.fit
         ws = self._w_shape.weights(u)
         wt = self._w_total.weights(u)
         shape = self._mean + ws @ self._sa
@@ -473,6 +475,7 @@ class Emulator:
         rs = shape - sh
         var_sh = runs.shape_variance
         k = self.informative
+        assert k is not None  # set by Emulator.fit
         k2_shape, e2_shape = _inflate(rs[:, k] ** 2, var_sh[:, k], var_shape[:, k], shape[:, k] ** 2)
         self.kappa_level, self.eps_level = float(np.sqrt(k2_level)), float(np.sqrt(e2_level))
         self.kappa_shape, self.eps_shape = float(np.sqrt(k2_shape)), float(np.sqrt(e2_shape))

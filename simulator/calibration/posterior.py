@@ -14,7 +14,8 @@ noise level)::
 where ``m`` is the emulated detector spectrum (linearly interpolated between bin centres), ``Var_m`` its per-bin
 variance (the propagated Monte Carlo variance of the emulated shape times the measured ``kappa_shape^2``, plus
 ``(eps_shape m)^2``) and ``c`` the relative variance of its level, common to all points (``kappa_level^2 Var log T
-+ eps_level^2``); see :meth:`~simulator.calibration.emulator.Emulator.predict`. The rank-one term is inverted in closed form (Sherman-Morrison), so a likelihood costs O(points).
++ eps_level^2``); see :meth:`~simulator.calibration.emulator.Emulator.predict`. The rank-one term is
+inverted in closed form (Sherman-Morrison), so a likelihood costs O(points).
 """
 
 from __future__ import annotations
@@ -177,6 +178,7 @@ class Posterior:
         _, _, shift, _ = self.instrument(z)
         lam = self.wavelength_nm[None, :] - shift[:, None]
         mi, vi = interpolate(m, v, float(em.wavelength_nm[0]), em.step_nm, lam)
+        assert vi is not None  # variances in, variances out
         return mi, vi, level
 
     def predict(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -191,7 +193,11 @@ class Posterior:
         """Gaussian log likelihood of the data, per row of ``z`` (all inside the prior's support)."""
         mu, vm, u, level = self.predict(z)
         _, _, _, noise = self.instrument(z)
-        s2 = self.sigma[None, :] ** 2 if noise is None else (noise**2)[:, None]
+        if noise is None:
+            assert self.sigma is not None  # data without sigma have a fitted noise level
+            s2 = self.sigma[None, :] ** 2
+        else:
+            s2 = (noise**2)[:, None]
         chi2, logdet = rank1_gaussian(self.value[None, :] - mu, s2 + vm, u, level)
         return -0.5 * (chi2 + logdet + self.value.size * np.log(2 * np.pi))
 

@@ -14,6 +14,9 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
+from ..api import package_version, scene_sha256, simulate
+from ..clitools import format_validation_error
+from ..runners import resolve_runner
 from .emulator import (
     Emulator,
     EmulatorError,
@@ -138,14 +141,12 @@ def _scene_builder(spec: CalibrationSpec):
         return np.array([float(p.from_z(z[k])) for k, p in enumerate(priors)])
 
     def describe(z: np.ndarray) -> str:
-        return ", ".join(f"{p.name} = {v:.6g}" for p, v in zip(spec.parameters, natural(z)))
+        return ", ".join(f"{p.name} = {v:.6g}" for p, v in zip(spec.parameters, natural(z), strict=False))
 
     def scene_at(z: np.ndarray):
         try:
             return spec.scene_at(natural(z))
         except ValidationError as exc:
-            from ..clitools import format_validation_error
-
             raise CalibrationError(f"the scene is invalid at {describe(z)}: "
                                    + "; ".join(format_validation_error(exc))) from None
 
@@ -194,11 +195,9 @@ def build_forward_model(spec: CalibrationSpec, data: LabData, window: slice, *, 
         except (OSError, KeyError, ValueError):
             design = holdout = None
     run_count = 0
-    common_args = {"detector": det, "signal": spec.observable.signal, "bins": window, "photons": photons,
-                   "threads": threads, "progress": progress}
+    common_args: dict[str, Any] = {"detector": det, "signal": spec.observable.signal, "bins": window,
+                                   "photons": photons, "threads": threads, "progress": progress}
     if design is None:
-        from ..runners import resolve_runner
-
         run_on, owned = resolve_runner(runner, threads)
         try:
             z = design_points(lo, hi, n, base)
@@ -215,6 +214,7 @@ def build_forward_model(spec: CalibrationSpec, data: LabData, window: slice, *, 
                           seeds_mode=spec.forward_model.seeds, describe=describe, choice=choice)
     except EmulatorError as exc:
         raise CalibrationError(f"forward model: {exc}") from None
+    assert design is not None and holdout is not None  # loaded from the cache or just run
     em.validate(holdout)
     if cache is not None and run_count:
         arrays = {**save_runs("design", design), **save_runs("holdout", holdout)}
@@ -333,9 +333,9 @@ def calibrate(spec: CalibrationSpec | dict | str | Path, data: LabData | str | P
     parameters = summarize(natural, layout.names)
     post_steps = chain.steps - chain.discard
     ess = {n: float(walkers * post_steps / t) if np.isfinite(t) and t > 0 else 0.0
-           for n, t in zip(layout.names, chain.tau)}
+           for n, t in zip(layout.names, chain.tau, strict=False)}
     diagnostics = {"acceptance_fraction": chain.acceptance_fraction,
-                   "autocorr_time": {n: float(t) for n, t in zip(layout.names, chain.tau)},
+                   "autocorr_time": {n: float(t) for n, t in zip(layout.names, chain.tau, strict=False)},
                    "effective_samples": ess, "steps": int(chain.steps), "converged": bool(chain.converged)}
 
     # ------------------------------------------------------------------ best fit at full accuracy
@@ -351,8 +351,6 @@ def calibrate(spec: CalibrationSpec | dict | str | Path, data: LabData | str | P
         checks["assessable"] += 1
         checks["failed"] += 0 if extra["passed"] else 1
     checks["passed"] = checks["failed"] == 0
-
-    from ..api import package_version, scene_sha256
 
     fm = {"kind": "emulator", "design_points": int(em.design.z.shape[0]),
           "holdout_points": int(bundle.holdout.z.shape[0]), "photons": int(em.photons),
@@ -377,10 +375,11 @@ def calibrate(spec: CalibrationSpec | dict | str | Path, data: LabData | str | P
         "forward_model": fm,
         "sampler": {"walkers": walkers, "sampled_coordinates": layout.labels, "discard": chain.discard,
                     "thin": chain.thin, "samples": int(chain.samples.shape[0]), "max_steps": s.max_steps,
-                    "check_every": s.check_every, "tau_multiple": s.tau_multiple, "tau_rtol": s.tau_rtol, "moves": s.moves,
+                    "check_every": s.check_every, "tau_multiple": s.tau_multiple, "tau_rtol": s.tau_rtol,
+                    "moves": s.moves,
                     "seed": s.seed, "resumed_from_step": chain.resumed_from, "tau_history": chain.tau_history,
                     "log_prob_evaluations": chain.log_prob_evaluations, "elapsed_s": chain.elapsed_s},
-        "priors": {n: _prior_dump(p) for n, p in zip(layout.names, layout.priors)},
+        "priors": {n: _prior_dump(p) for n, p in zip(layout.names, layout.priors, strict=False)},
         "data": {"source": data.source, "sha256": data.sha256, "points": data.n, "points_used": int(sel.mask.sum()),
                  "points_dropped": sel.dropped, "fitted_range_nm": [sel.lo_nm, sel.hi_nm],
                  "sigma": "given" if not noise else "sampled (noise_sigma)"},
@@ -403,8 +402,6 @@ def calibrate(spec: CalibrationSpec | dict | str | Path, data: LabData | str | P
 
 def _best_fit(spec, layout: Layout, posterior: Posterior, chain: Chain, sel: Selection,
               bundle: ForwardModelBundle, threads, runner=None) -> dict:
-    from ..api import scene_sha256, simulate
-
     z = chain.map_point[None, :]
     natural = layout.to_natural(z)[0]
     phys = natural[: layout.n_physics]
@@ -423,9 +420,14 @@ def _best_fit(spec, layout: Layout, posterior: Posterior, chain: Chain, sel: Sel
     lam = sel.wavelength_nm[None, :] - shift[:, None]
     em = bundle.emulator
     m, v = interpolate(y, var, float(em.wavelength_nm[0]), em.step_nm, lam)
+    assert v is not None  # variances in, variances out
     model = scale[0] * m[0] + bg[0]
     model_var = scale[0] ** 2 * v[0]
-    sigma2 = sel.sigma**2 if noise is None else np.full(sel.value.size, noise[0] ** 2)
+    if noise is None:
+        assert sel.sigma is not None  # data without sigma have a fitted noise level
+        sigma2 = sel.sigma**2
+    else:
+        sigma2 = np.full(sel.value.size, noise[0] ** 2)
     chi2 = reduced_chi_square(sel.value, sigma2, model, model_var, layout.ndim)
     # the emulator against this independent full simulation, over the emulated bins
     em_mean, em_var, em_level = em.predict(z[:, : layout.n_physics])
@@ -441,7 +443,7 @@ def _best_fit(spec, layout: Layout, posterior: Posterior, chain: Chain, sel: Sel
                       "passed": bool(c <= limit),
                       "threshold": f"<= 1 + 4 sqrt(2 / bins) = {limit:.4g} (covariance: emulator's, with its "
                                    "measured errors, plus the simulation's)"}
-    summary = {"parameters": {name: float(v) for name, v in zip(layout.names, natural)},
+    summary = {"parameters": {name: float(v) for name, v in zip(layout.names, natural, strict=False)},
                "log_posterior": chain.map_log_prob, "reduced_chi_square": chi2["value"], "photons": int(n),
                "seed": int(seed), "scene_sha256": scene_sha256(scene), "scene": "best_fit_scene.json",
                "result": "best_fit_result.json", "elapsed_s": result.elapsed_s}
@@ -460,7 +462,7 @@ def _write_outputs(out: Path, result: CalibrationResult, best: dict, sel: Select
     take = rng.choice(chain.samples.shape[0], size=min(PREDICTIVE_DRAWS, chain.samples.shape[0]), replace=False)
     mu = posterior.predict(chain.samples[take])[0]
     q = np.percentile(mu, [2.5, 16, 50, 84, 97.5], axis=0)
-    band = dict(zip(("p2_5", "p16", "median", "p84", "p97_5"), q))
+    band = dict(zip(("p2_5", "p16", "median", "p84", "p97_5"), q, strict=False))
     title = (f"{spec.observable.signal} at detector '{spec.observable.detector}': reduced chi-square "
              f"{best['chi2']['value']:.3g} (dof {best['chi2']['dof']})")
     fit_plot(out / "fit.png", sel.wavelength_nm, sel.value, best["sigma"], band, best["model"], best["model_sd"],

@@ -39,7 +39,9 @@ from pydantic import (
     model_validator,
 )
 
-from ..scene import Scene
+from ..clitools import format_validation_error
+from ..resolve import resolve_references
+from ..scene import Scene, has_references
 from .scenepath import PathError, canonical, resolve_path, with_values
 
 NORMAL_BOX_SD = 4.0
@@ -156,7 +158,7 @@ class NormalPrior(_Prior):
 class TruncatedNormalPrior(_Bounded, NormalPrior):
     """Normal with ``mean`` and ``sd`` truncated to ``[low, high]``."""
 
-    kind: Literal["truncated_normal"]
+    kind: Literal["truncated_normal"]  # type: ignore[assignment]  # the tag differs from NormalPrior's by design
 
 
 Prior = Annotated[UniformPrior | LogUniformPrior | NormalPrior | TruncatedNormalPrior, Field(discriminator="kind")]
@@ -308,7 +310,7 @@ class CalibrationSpec(_Strict):
                                 f"{seen_paths[c]}.path ({c})")
                 continue
             seen_paths[c] = i
-            for bound_name, value in zip(("lowest", "highest"), p.prior.natural_extremes()):
+            for bound_name, value in zip(("lowest", "highest"), p.prior.natural_extremes(), strict=False):
                 problem = _field_problem(base, keys, value)
                 if problem:
                     hint = (" (a normal prior reaches mean +- "
@@ -374,7 +376,7 @@ class CalibrationSpec(_Strict):
         base = self.scene.model_dump(mode="json")
         keys = self.parameter_keys()
         lo, hi = [], []
-        for p, k in zip(self.parameters, keys):
+        for p, k in zip(self.parameters, keys, strict=False):
             a, b = p.prior.box()
             m = self.forward_model.design_margin * (b - a)
             wa, wb = a - m, b + m
@@ -389,7 +391,7 @@ class CalibrationSpec(_Strict):
     def scene_at(self, values: np.ndarray | list[float]) -> Scene:
         """The scene with the parameters set to ``values`` (natural units, in parameter order), validated."""
         base = self.scene.model_dump(mode="json")
-        data = with_values(base, list(zip(self.parameter_keys(), (float(v) for v in values))))
+        data = with_values(base, list(zip(self.parameter_keys(), (float(v) for v in values), strict=False)))
         return Scene.model_validate(data)
 
 
@@ -398,8 +400,6 @@ def _field_problem(base: dict, keys: list, value: float) -> str | None:
     try:
         Scene.model_validate(with_values(base, [(keys, value)]))
     except ValidationError as exc:
-        from ..clitools import format_validation_error
-
         return "; ".join(format_validation_error(exc))
     return None
 
@@ -448,4 +448,9 @@ def load_spec(source: str | Path | dict[str, Any] | CalibrationSpec) -> Calibrat
             raise SpecError(f"scene: cannot read scene file {str(scene_path)!r}: {exc.strerror or exc}") from None
         except json.JSONDecodeError as exc:
             raise SpecError(f"scene: {scene_path} is not valid JSON: {exc.msg} at line {exc.lineno}") from None
+    if isinstance(data.get("scene"), dict) and has_references(data["scene"]):
+        try:
+            data["scene"] = resolve_references(data["scene"])
+        except ValueError as exc:
+            raise SpecError(f"scene.{exc}") from None
     return CalibrationSpec.model_validate(data)

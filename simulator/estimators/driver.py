@@ -24,6 +24,19 @@ BATCH_SECONDS = 1.0
 MAX_BATCH_BYTES = 64 * 2**20
 """Cap on the per-chunk tallies one kernel call may allocate."""
 
+Progress = Callable[[int, int], None]
+"""Callback ``progress(photons_done, photons_total)``, called after every batch of chunks."""
+
+
+def truncation_warnings(scene, tally) -> list[str]:
+    """The warning of a forward run some of whose photons were truncated (none when none were)."""
+    trunc = tally.truncated
+    if not trunc:
+        return []
+    return [f"{trunc} of {tally.photons} photons were truncated (more than {scene.max_interactions_per_photon} "
+            "interactions, trapped by total internal reflection, or travelling parallel to an infinite slab); "
+            "they are in ledger['truncated']"]
+
 
 def chunk_range(first: int, end: int, photons: int, chunk_photons: int) -> np.ndarray:
     """Sizes of chunks ``first .. end - 1`` of a run of ``photons`` in chunks of ``chunk_photons``."""
@@ -66,7 +79,7 @@ def run_batches(*, photons: int, chunk_photons: int, threads: int, max_batch: in
     t_start = time.perf_counter()
     total_chunks = math.ceil(photons / chunk_photons)
     adaptive = rule is not None and rule.adaptive
-    checkpoint = rule.next_checkpoint(0, math.inf, total_chunks) if adaptive else total_chunks
+    checkpoint = rule.next_checkpoint(0, math.inf, total_chunks) if rule is not None and adaptive else total_chunks
     batch = batch_chunks or min(4 * threads, max_batch)
     first, done_photons, checkpoints = 0, 0, 0
     err = math.nan
@@ -93,7 +106,7 @@ def run_batches(*, photons: int, chunk_photons: int, threads: int, max_batch: in
             if progress is not None:
                 progress(done_photons, photons if not adaptive else max(done_photons, min(
                     photons, checkpoint * chunk_photons)))
-            if adaptive:
+            if rule is not None and adaptive:
                 if first == checkpoint and first < total_chunks:
                     checkpoints += 1
                     err = error()
@@ -113,7 +126,7 @@ def run_batches(*, photons: int, chunk_photons: int, threads: int, max_batch: in
         if ahead is not None:
             ahead[2].cancel()
     err = error()
-    if adaptive and reason == "photons":
+    if rule is not None and adaptive and reason == "photons":
         reason = "target_reached" if rule.target is not None and err <= rule.target else "photon_cap"
     return {"reason": reason, "relative_error": err if math.isfinite(err) else None, "photons": done_photons,
             "photon_cap": photons, "checkpoints": checkpoints}

@@ -40,6 +40,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..api import load_scene, simulate
+from ..camera import EXPOSURE_PERCENTILE, exposure_factor, xyz_to_srgb
+from ..checks import MIN_COUNTS
+from ..lower import emission_distributions, lower_scene
+from ..scene import Scene
+
 PAPER = ("Abdellah, Bilgili, Eilemann, Markram & Schürmann, 'A Physically Plausible Model for Rendering Highly "
          "Scattering Fluorescent Participating Media', arXiv:1706.03024 (2017)")
 DYES = {
@@ -104,8 +110,6 @@ class Case:
 
 def estimators() -> tuple[str, ...]:
     """Estimators the scene model accepts (its ``estimator`` field)."""
-    from ..scene import Scene
-
     return typing.get_args(Scene.model_fields["estimator"].annotation)
 
 
@@ -147,13 +151,12 @@ def extinction_tail(dye: str) -> dict | None:
     its measured extinction or the extinction does not decay there; else ``{"end_nm", "tau_nm",
     "epsilon_end_per_M_per_cm", "wavelength_nm", "per_M_per_cm"}`` on the grid's edges and centres beyond ``end``.
     """
-    from ..scene import Scene
-
-    probe = Scene.model_validate(scene_for(dye, 1e-6, 1, 0, pixels=None, tail=False))
+    probe = load_scene(scene_for(dye, 1e-6, 1, 0, pixels=None, tail=False))
     rec = next(r for r in probe.records_used if r["field"] == "medium.fluorophores.0.extinction")
     end = float(rec["range_nm"][1])
     f = probe.medium.fluorophores[0]
-    emission_beyond = any(w > end and v > 0 for w, v in zip(f.emission.wavelength_nm, f.emission.relative))
+    emission_beyond = any(w > end and v > 0
+                          for w, v in zip(f.emission.wavelength_nm, f.emission.relative, strict=False))
     if end >= GRID["stop_nm"] or not emission_beyond:
         return None
     w = np.asarray(f.extinction.wavelength_nm)
@@ -238,8 +241,6 @@ def build_cases(quality: Quality, estimator: str = "forward",
 
 def run_cases(cases: list[Case], *, threads: int | None = None, progress=None) -> list:
     """Simulate every case (``progress(case_index, n_cases, label)`` before each); returns the results in order."""
-    from ..api import simulate
-
     results = []
     for i, case in enumerate(cases):
         if progress is not None:
@@ -283,8 +284,6 @@ def effective_path_length(counts: np.ndarray, emission: np.ndarray, mu_a_per_cm:
 
 
 def _path_lengths(scene, result) -> dict:
-    from ..lower import emission_distributions, lower_scene
-
     ki = lower_scene(scene)
     nb = scene.spectral_grid.n_bins
     mu_a = ki.mu_a[:nb]
@@ -305,9 +304,7 @@ def _agreement(result, detector: str) -> dict | None:
 
 
 def _case_summary(case: Case, result) -> dict:
-    from ..scene import Scene
-
-    scene = Scene.model_validate(case.scene)
+    scene = load_scene(case.scene)
     energy = [c.model_dump() for c in result.checks.energy]
     out = {
         "dye": case.dye,
@@ -361,9 +358,7 @@ def _figure2(path: Path, cases: list[Case], results: list) -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..camera import EXPOSURE_PERCENTILE, exposure_factor, xyz_to_srgb
-
-    by_key = {(c.dye, c.concentration_M): r for c, r in zip(cases, results)}
+    by_key = {(c.dye, c.concentration_M): r for c, r in zip(cases, results, strict=False)}
     rows = [(MAIN_CONCENTRATION_M, "xyz", "all light"), (RENDER_DILUTE_M, "xyz", "all light"),
             (RENDER_DILUTE_M, "fluorescence_xyz", "fluorescence only (emission filter)")]
     rows = [r for r in rows if all((d, r[0]) in by_key for d in DYES)]
@@ -383,7 +378,7 @@ def _figure2(path: Path, cases: list[Case], results: list) -> dict:
         images = [getattr(cams[(d, conc)], attr) for d in DYES]
         k = exposure_factor(images)
         info["rows"].append({"concentration_M": conc, "light": title, "exposure_factor": k})
-        for j, (dye, im) in enumerate(zip(DYES, images)):
+        for j, (dye, im) in enumerate(zip(DYES, images, strict=False)):
             ax = axes[i, j]
             ax.imshow(xyz_to_srgb(im, k), interpolation="nearest")
             ax.set_xticks([])
@@ -413,14 +408,11 @@ def _figure3(path: Path, cases: list[Case], results: list) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..checks import MIN_COUNTS
-    from ..scene import Scene
-
     fig, axes = plt.subplots(2, len(DYES), figsize=(5.2 * len(DYES), 7.0), squeeze=False, sharex="col")
     cmap = plt.get_cmap("viridis")
     for j, dye in enumerate(DYES):
-        dye_cases = [(c, r) for c, r in zip(cases, results) if c.dye == dye]
-        scene = Scene.model_validate(dye_cases[0][0].scene)
+        dye_cases = [(c, r) for c, r in zip(cases, results, strict=False) if c.dye == dye]
+        scene = load_scene(dye_cases[0][0].scene)
         wl = scene.spectral_grid.centres_nm
         em = scene.medium.fluorophores[0].emission.at(wl, outside=0.0)
         factor = 5
@@ -478,7 +470,8 @@ def _agreement_table(summary: dict, dye: str, detector: str) -> list[str]:
             continue
         path = f"{L['L_cm']:.3g} ± {L['L_cm_stderr']:.2g}" if L else "–"
         lines.append(head + f"{a['counts']} | {_pm(a['spectral_angle_deg'], a['spectral_angle_deg_stderr'], 1)} | "
-                     f"{a['spectral_angle_noise_floor_deg']:.1f} | {_pm(a['peak_shift_nm'], a['peak_shift_nm_stderr'], 1)}"
+                     f"{a['spectral_angle_noise_floor_deg']:.1f} | "
+                     f"{_pm(a['peak_shift_nm'], a['peak_shift_nm_stderr'], 1)}"
                      f" | {_pm(a['centroid_shift_nm'], a['centroid_shift_nm_stderr'])} | "
                      f"{_pm(a['expected_centroid_shift_nm'], a['model_centroid_uncertainty_nm'])} | "
                      f"{a['first_order_centroid_shift_nm']:.2f} | {path} | {a['verdict'].replace('_', ' ')} |")
@@ -574,7 +567,7 @@ def write_outputs(out_dir: str | Path, cases: list[Case], results: list, *, qual
     """Write figure2.png, figure3.png, summary.json and report.md into ``out_dir``; returns the summary."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    case_summaries = [_case_summary(c, r) for c, r in zip(cases, results)]
+    case_summaries = [_case_summary(c, r) for c, r in zip(cases, results, strict=False)]
     figure2 = _figure2(out / "figure2.png", cases, results)
     _figure3(out / "figure3.png", cases, results)
     n_checks = sum(len(c["energy_checks"]) for c in case_summaries)
@@ -596,13 +589,15 @@ def write_outputs(out_dir: str | Path, cases: list[Case], results: list, *, qual
         "setup": [
             (f"cuvettes: {INNER_SIZE_CM[0]:g} x {INNER_SIZE_CM[1]:g} x {INNER_SIZE_CM[2]:g} cm of liquid, glass walls "
             f"{WALL_CM:g} cm (n {N_WALL:g}) in air; water from the database (Segelstein 1981 absorption and index)"),
-            (f"scattering: Intralipid, lipid volume fraction {LIPID_VOLUME_FRACTION:g} (van Staveren et al., Appl. Opt. "
+            (f"scattering: Intralipid, lipid volume fraction {LIPID_VOLUME_FRACTION:g} (van Staveren et al., "
+             "Appl. Opt. "
             f"30:4507, 1991, as coded in VTS): mu_s = {scattering['scattering_per_cm']['at_500nm_per_cm']:.1f} cm^-1 "
             "x (lambda / 500 nm)^-2.4, g = 1.1 - 5.8e-4 lambda/nm"),
             (f"light: top-hat beam, radius {BEAM_RADIUS_CM:g} cm, into the centre of the -x face; EGFP at 460 nm, "
             "mCherry at 520 nm; at most one fluorescence event per photon (the paper's model)"),
             (f"detectors: 'side' = {SIDE_APERTURE_CM:g} cm-radius aperture centred on the +y face (90°); 'side_face' "
-            f"= the whole +y face; 'front' = the whole -x face; camera {CAMERA_DISTANCE_CM:g} cm away, {CAMERA_AZIMUTH_DEG:g}° from +y towards -x, "
+            f"= the whole +y face; 'front' = the whole -x face; camera {CAMERA_DISTANCE_CM:g} cm away, "
+            f"{CAMERA_AZIMUTH_DEG:g}° from +y towards -x, "
             f"{CAMERA_ELEVATION_DEG:g}° up, lens radius {CAMERA_LENS_CM:g} cm, 10 nm bands"),
             "concentrations: " + ", ".join(f"{c:g}" for c in CONCENTRATIONS_M) + " mol/L",
             *(f"{DYES[d]['label']}: the measured extinction ends at {t['end_nm']:g} nm "

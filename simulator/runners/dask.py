@@ -4,7 +4,8 @@ How a run maps onto the cluster
 -------------------------------
 * :meth:`DaskRunner.bind` scatters the kernel's shared arguments (the lowered scene and the other broadcast
   arrays) to every worker once per run (``client.scatter(..., broadcast=True)``).
-* :meth:`~simulator.runners.BoundKernel.map` cuts a batch of chunks into tasks of consecutive chunks (``tasks_per_worker`` tasks per worker, one by default, and at least as many
+* :meth:`~simulator.runners.BoundKernel.map` cuts a batch of chunks into tasks of consecutive chunks
+  (``tasks_per_worker`` tasks per worker, one by default, and at least as many
   chunks per task as a worker has threads); a task carries
   its chunks' seed states and sizes (40 bytes a chunk) and returns the kernel's per-chunk tallies. Its key names
   the run and the chunk range (``fluorosim-chunks-RUN-FIRST-END``), so a task recomputed after a lost worker is
@@ -32,7 +33,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from . import INSTALL_HINT, PER_CHUNK, BoundKernel, Runner, RunnerUnavailable, Submitted
+from .base import INSTALL_HINT, PER_CHUNK, BoundKernel, Runner, RunnerUnavailable, Submitted
 
 _KERNEL_LOCK = threading.Lock()
 """One kernel at a time in a worker process (each uses all the worker's threads)."""
@@ -54,7 +55,7 @@ def kernel_ref(fn: Callable) -> str:
 
 def _resolve(ref: str) -> Callable:
     module, name = ref.split(":", 1)
-    obj = importlib.import_module(module)
+    obj: Any = importlib.import_module(module)
     for part in name.split("."):
         obj = getattr(obj, part)
     return obj
@@ -94,9 +95,13 @@ def call_task(fn: Callable, kwargs: dict) -> Any:
         return fn(**kwargs)
 
 
-def _warm_task() -> float:
-    from ..api import warmup
+WARMUP_REF = "simulator.api:warmup"
+"""What a worker runs to compile the kernels, named as kernels are (:func:`run_kernel_task`): a runner is a leaf
+layer and does not import the API above it."""
 
+
+def _warm_task(ref: str = WARMUP_REF) -> float:
+    warmup = _resolve(ref)
     with worker_threads():
         return warmup()
 
