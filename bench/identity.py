@@ -176,6 +176,11 @@ def variants(name: str, scene: dict):
                                             "photons": min(scene["photons"], 4000)}
 
 
+WITHOUT: tuple[str, ...] = ()
+"""Result keys left out of the hash (``--without checks,provenance.version``: compare the physics across a change of
+the checks, against a source checkout whose version reads 0+unknown)."""
+
+
 def fingerprint(label: str, scene: dict) -> str:
     try:
         r = simulate(scene, threads=1)
@@ -185,6 +190,12 @@ def fingerprint(label: str, scene: dict) -> str:
     kernel = (d.get("plan") or {}).get("kernel")
     if d.get("plan") and kernel == "weighted_elastic":
         d["plan"]["kernel"] = kernel = "weighted"  # the planner's name for the weighted kernel before issue 13
+    for key in WITHOUT:  # "checks", or a nested key such as "provenance.version"
+        *outer, last = key.split(".")
+        node = d
+        for k in outer:
+            node = node.get(k) or {}
+        node.pop(last, None)
     h = hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
     cams = []
     for cname, c in sorted(r.cameras.items()):
@@ -197,6 +208,9 @@ def fingerprint(label: str, scene: dict) -> str:
 
 
 def main() -> int:
+    global WITHOUT
+    if len(sys.argv) == 3 and sys.argv[1] == "--without":
+        WITHOUT = tuple(sys.argv[2].split(","))
     scenes = {}
     for path in sorted((ROOT / "examples").glob("*.json")):
         scenes[f"example:{path.name}"] = json.loads(path.read_text())
