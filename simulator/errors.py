@@ -18,9 +18,9 @@ class FluorosimError(Exception):
     """Base class of fluorosim's own errors; the message is meant for users (it names the field and the limit)."""
 
 
-UNION_TAGS = ("number", "spectrum", "power_law", "face_detector", "camera")
-"""Tags of the scene's number-or-spectrum and detector unions (:data:`simulator.scene.UNION_TAGS` must equal it;
-a test checks)."""
+UNION_TAGS = ("number", "spectrum", "power_law", "face_detector", "camera", "record_id")
+"""Tags of the scene's number-or-spectrum, detector and responsivity unions (:mod:`simulator.scene` tags its unions
+with these names)."""
 
 LOCATION_TAGS = frozenset({"slab", "cuvette", *UNION_TAGS})
 """Union tags pydantic puts into error locations (the geometry's ``kind`` and :data:`UNION_TAGS`); dropped so that
