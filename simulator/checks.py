@@ -40,6 +40,7 @@ service reuse them); ``CHECKS_VERSION`` changes whenever a verdict can change.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Literal
 
 import numpy as np
@@ -844,6 +845,8 @@ def spectral_checks(scene, result, ki: KernelInputs, rng_seed: int) -> tuple[lis
     for k, det in enumerate(scene.face_detectors):
         spd = result.detectors[det.name]
         for i, f in enumerate(fls):
+            # bootstrap replicates of the detected counts; the two estimators' functions bind different arrays
+            replicate: Callable[[], np.ndarray]
             if forward:
                 per_nm = (spd.fluorescence_by_fluorophore.get(f.name) if len(fls) > 1
                           else spd.fluorescence_photons_per_nm)

@@ -18,12 +18,15 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from pydantic import ValidationError
 
 from .clitools import err, fail, format_validation_error, open_runner
+
+if TYPE_CHECKING:  # rich.progress is imported when a bar first appears (CLI start-up laziness)
+    from rich.progress import Progress, TaskID
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="fluorosim: spectral Monte Carlo of "
                   "fluorescent, scattering media in slabs and cuvettes.")
@@ -50,8 +53,8 @@ class _LazyProgress:
         self.t0 = time.perf_counter()
         self.delay_s = delay_s
         self.enabled = enabled
-        self.bar = None
-        self.task = None
+        self.bar: Progress | None = None
+        self.task: TaskID | None = None
 
     def __call__(self, done: int, total: int) -> None:
         if not self.enabled:
@@ -65,6 +68,7 @@ class _LazyProgress:
                                 " photons"), TimeRemainingColumn(), console=err, transient=True)
             self.bar.start()
             self.task = self.bar.add_task("sim", total=total)
+        assert self.task is not None  # added with the bar
         self.bar.update(self.task, completed=done)
 
     def close(self) -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import typer
 from pydantic import ValidationError
 from rich.console import Console
@@ -19,7 +21,7 @@ def format_validation_error(exc: ValidationError) -> list[str]:
     return [p.line for p in flatten_validation_errors(exc)]
 
 
-def fail(message: str, details: list[str] = ()) -> None:
+def fail(message: str, details: Sequence[str] = ()) -> None:
     """Print an error (and one line per detail) on stderr and exit with status 2."""
     err.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
     for line in details:

@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from .scene import Detector, Scene
+from .scene import CuvetteGeometry, Detector, ResponsivitySpectrum, Scene
 
 ALIGN_TOLERANCE = 1e-9
 
@@ -63,7 +63,8 @@ def run_scene(scene: Scene) -> tuple[Scene, slice | None]:
     """
     support = band_support_nm(scene)
     grid = scene.spectral_grid
-    if support is None or (scene.source.bandpass_nm is None and grid.bin_of(scene.source.wavelength_nm) is not None):
+    w0 = scene.source.wavelength_nm  # None exactly when support is None (a source spectrum)
+    if support is None or w0 is None or (scene.source.bandpass_nm is None and grid.bin_of(w0) is not None):
         return scene, None
     lo, hi = support
     step = grid.step_nm
@@ -78,7 +79,7 @@ def run_scene(scene: Scene) -> tuple[Scene, slice | None]:
                              "step_nm": step}
     src = dict(data["source"])
     if scene.source.bandpass_nm is not None:
-        w0, b = scene.source.wavelength_nm, scene.source.bandpass_nm
+        b = scene.source.bandpass_nm
         src.pop("wavelength_nm")
         src.pop("bandpass_nm")
         src["spectrum"] = {"wavelength_nm": [w0 - b, w0, w0 + b], "values": [0.0, 1.0, 0.0]}
@@ -132,6 +133,8 @@ def responsivity_at(det: Detector, centres_nm: np.ndarray) -> np.ndarray:
     """The detector's relative responsivity at ``centres_nm`` (1 where it has none)."""
     if det.responsivity is None:
         return np.ones(np.asarray(centres_nm).size)
+    # Scene validation rejects a record id that was not resolved to a spectrum
+    assert isinstance(det.responsivity, ResponsivitySpectrum)
     return det.responsivity.at(np.asarray(centres_nm, dtype=float))
 
 
@@ -175,6 +178,8 @@ def view_arrays(scene: Scene) -> dict[str, np.ndarray]:
     for k, det in enumerate(faces):
         if det.view is None:
             continue
+        # Scene validation allows a view in a cuvette only, and n_medium is given or taken from the solvent
+        assert isinstance(g, CuvetteGeometry) and g.n_medium is not None
         flag[k] = 1
         axis, _, sign = scene.face_plane(det.face)
         centre[k] = det.view.centre_cm if det.view.centre_cm is not None else (0.0, 0.0, 0.0)

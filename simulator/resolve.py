@@ -198,7 +198,7 @@ def _solvent_absorption(repo, rec, variant: str | None, lowest_nm: float, used: 
     ext = UV_EXTENSIONS.get(rec.id)
     composite = f"{ext[0]}+{ext[1]}" if ext else None
     try:
-        if composite is not None and variant in (None, composite):
+        if ext is not None and variant in (None, composite):  # composite is not None exactly when ext is not
             base = repo.spectrum(rec.id, "absorption", variant=ext[0] if variant else None, version=rec.version)
             if variant == composite or (base.variant == ext[0] and lowest_nm < base.range_nm[0] - 1e-9):
                 low = repo.spectrum(rec.id, "absorption", variant=ext[1], version=rec.version)

@@ -664,17 +664,19 @@ class Scene(StrictModel):
             raise ValueError(f"{where}.view: not supported by estimator 'path_fluorescence'; use 'forward'")
         axis, _, _ = self.face_plane(det.face)
         half = 0.5 * np.asarray(g.inner_size_cm, dtype=float)
-        centre = np.zeros(3) if det.view.centre_cm is None else np.asarray(det.view.centre_cm, dtype=float)
+        view = det.view
+        assert view is not None  # the caller checks
+        centre = np.zeros(3) if view.centre_cm is None else np.asarray(view.centre_cm, dtype=float)
         if np.any(np.abs(centre) > half * (1 + 1e-12)):
             raise ValueError(f"{where}.view.centre_cm {centre.tolist()}: outside the liquid (|x|, |y|, |z| must be "
                              f"<= {half.tolist()} cm)")
         others = [a for a in range(3) if a != axis]
         for j, a in enumerate(others):
-            lo = centre[a] - 0.5 * det.view.window_cm[j]
-            hi = centre[a] + 0.5 * det.view.window_cm[j]
+            lo = centre[a] - 0.5 * view.window_cm[j]
+            hi = centre[a] + 0.5 * view.window_cm[j]
             if lo < -half[a] * (1 + 1e-12) or hi > half[a] * (1 + 1e-12):
                 raise ValueError(
-                    f"{where}.view.window_cm: side {j} ({det.view.window_cm[j]:g} cm along {'xyz'[a]}, about "
+                    f"{where}.view.window_cm: side {j} ({view.window_cm[j]:g} cm along {'xyz'[a]}, about "
                     f"{centre[a]:g}) reaches {lo:g}..{hi:g} cm, outside the cuvette's liquid "
                     f"(|{'xyz'[a]}| <= {half[a]:g} cm)")
 
