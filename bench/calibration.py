@@ -79,7 +79,7 @@ def study(threads: int) -> dict:
         wl = em.wavelength_nm
         fl, line = (wl >= 500) & (wl <= 650), np.argmin(np.abs(wl - 488))
         rows = []
-        for z, ref in zip(points, refs):
+        for z, ref in zip(points, refs, strict=True):
             rv, rvar = ref.value[w], ref.variance[w]
             m0, v0, l0 = em.predict(z[None, :], with_error=False)
             m1, v1, l1 = em.predict(z[None, :])

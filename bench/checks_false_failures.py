@@ -80,7 +80,8 @@ def main() -> None:
                     fails += 1
                     failed_names.append((seed, s.detector, s.fluorophore))
             skipped += sum("not assessed" in x for x in c.notes)
-        print(f"{label} | {assessed} | {skipped} | {fails} | {pred:.4f}" + (f"  {failed_names}" if failed_names else ""))
+        print(f"{label} | {assessed} | {skipped} | {fails} | {pred:.4f}"
+              + (f"  {failed_names}" if failed_names else ""))
         total_fail += fails
         total_pred += pred
         total_assessed += assessed

@@ -22,12 +22,13 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from simulator.sphere.forward import simulate_readings
 from simulator.sphere.inverse import Settings, invert
 from simulator.sphere.rxt import read_rxt
+
+ROOT = Path(__file__).resolve().parents[1]
 
 FILE = ROOT / "tests" / "data" / "sphere" / "il_A.rxt"
 

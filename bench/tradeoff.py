@@ -95,7 +95,8 @@ def main() -> None:
     a = ap.parse_args()
     warmup()
     # setup: (scene, variants (label, scene changes), first N, reference run (estimator, N) or None)
-    setups = {"MCML slab": (MCML, (("forward, analog", {}), ("forward, weighted elastic", {"elastic_kernel": "weighted"})),
+    setups = {"MCML slab": (MCML, (("forward, analog", {}),
+                                   ("forward, weighted elastic", {"elastic_kernel": "weighted"})),
                             10_000, None),
               "paper EGFP cuvette": (paper_egfp(), (("forward", {}),
                                                     ("path_fluorescence", {"estimator": "path_fluorescence"})),

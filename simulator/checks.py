@@ -108,7 +108,8 @@ class Check(BaseModel):
 
 
 class SpectralAgreement(BaseModel):
-    """Detected fluorescence of one dye at one detector against its expected SPD (the emission reaching the detector)."""
+    """Detected fluorescence of one dye at one detector against its expected SPD (the emission reaching the \
+detector)."""
 
     detector: str
     fluorophore: str
@@ -658,7 +659,8 @@ def _cascade_fraction(scene, result, ki: KernelInputs, i: int, mu_f: np.ndarray,
 
 
 def expected_shape(scene, result, ki: KernelInputs, det: int, i: int, *, mu_f: np.ndarray | None = None,
-                   n_directions: int = N_DIRECTIONS, n_depths: int = N_DEPTHS, cache: dict | None = None) -> Expectation:
+                   n_directions: int = N_DIRECTIONS, n_depths: int = N_DEPTHS,
+                   cache: dict | None = None) -> Expectation:
     """The SPD shape (per bin, unnormalised) that dye ``i``'s fluorescence should have at detector ``det``.
 
     See the module docstring for the models. The alternatives are the same model with what it approximates
@@ -743,7 +745,7 @@ def _geometric_parts(ki: KernelInputs, det: int, x_idx: np.ndarray, weights: np.
     dirs = _directions(n_directions)
     coarse = _directions(n_directions // 2, rotated=True)
     r_mean = float((1.0 - _stack_t(ki, face, np.abs(dirs[:, a]))).mean())
-    for xi, xw in zip(x_idx, weights):
+    for xi, xw in zip(x_idx, weights, strict=True):
         if xw <= 0:
             continue
         mu_x = float(ki.mu_t[xi])
@@ -805,7 +807,8 @@ def _clear_expectation(scene, result, ki: KernelInputs, det: int, i: int, e: np.
         alts.append(("light guided by the walls around the liquid", e * (best_t + guided_unattenuated)))
     size = np.where(np.isfinite(ki.inner_hi - ki.inner_lo), ki.inner_hi - ki.inner_lo, 0.0)
     if fc > 0:
-        alts += [("cascades", _mix(best, e, fc)), ("cascades", _mix(best, e * np.exp(-mu_a * 3.0 * float(size.max())), fc))]
+        alts += [("cascades", _mix(best, e, fc)),
+                 ("cascades", _mix(best, e * np.exp(-mu_a * 3.0 * float(size.max())), fc))]
     model = ("straight path: single-event emission from the Beer-Lambert excitation sites on the beam, straight rays "
              "to the face (box unfolded by mirror images), Fresnel transmission of the face's stack")
     return Expectation(model=model, shape=best.tolist(), alternatives=[(k, a.tolist()) for k, a in alts])

@@ -2,7 +2,8 @@
 
 ``fluorosim simulate SCENE.json [--photons N] [--seed S] [--estimator E] [--quality Q | --target-relative-error
 E] [--time-budget S] [--threads T] [--scheduler tcp://HOST:PORT] [--output OUT.json]`` validates the scene,
-runs it (on a Dask cluster with ``--scheduler``: same result) and writes the result as JSON (stdout without ``--output``); a progress bar appears on stderr once a run
+runs it (on a Dask cluster with ``--scheduler``: same result) and writes the result as JSON \
+(stdout without ``--output``); a progress bar appears on stderr once a run
 has taken more than a second. A bad scene exits with status 2 and one line per problem, naming the field. With
 cameras in the scene and ``--output OUT.json``, each camera's arrays go to ``OUT.camera-NAME.npz`` and its sRGB
 rendering to ``OUT.camera-NAME.png``.
@@ -236,9 +237,11 @@ def reproduce(
     for dye, rows in summary["spectral_agreement"].items():
         a = rows.get(f"{mod.MAIN_CONCENTRATION_M:g}")
         if a is not None:
-            err.print(f"  {dye} {mod.MAIN_CONCENTRATION_M:g} M, side: spectral angle {a['spectral_angle_deg']:.1f} deg, "
+            err.print(f"  {dye} {mod.MAIN_CONCENTRATION_M:g} M, side: spectral angle "
+                      f"{a['spectral_angle_deg']:.1f} deg, "
                       f"centroid shift {a['centroid_shift_nm']:+.1f} +- {a['centroid_shift_nm_stderr']:.1f} nm "
-                      f"(expected {a['expected_centroid_shift_nm']:+.1f} +- {a['model_centroid_uncertainty_nm']:.1f} nm: "
+                      f"(expected {a['expected_centroid_shift_nm']:+.1f} +- "
+                      f"{a['model_centroid_uncertainty_nm']:.1f} nm: "
                       f"{a['verdict'].replace('_', ' ')})", highlight=False)
         else:
             err.print(f"  {dye} {mod.MAIN_CONCENTRATION_M:g} M, side: too few fluorescence photons to assess",

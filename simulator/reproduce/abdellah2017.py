@@ -612,7 +612,8 @@ def write_outputs(out_dir: str | Path, cases: list[Case], results: list, *, qual
                        "lipid_volume_fraction": LIPID_VOLUME_FRACTION, **scattering},
         "energy_test": {"passed": all(c["energy_passed"] for c in case_summaries), "checks": n_checks},
         "checks": {"passed": all(c["checks"]["passed"] for c in case_summaries),
-                   **{k: sum(c["checks"][k] for c in case_summaries) for k in ("assessable", "failed", "not_assessable")}},
+                   **{k: sum(c["checks"][k] for c in case_summaries)
+                      for k in ("assessable", "failed", "not_assessable")}},
         "spectral_agreement": {
             dye: {f"{c['concentration_M']:g}": c["detectors"]["side"]["spectral_agreement"]
                   for c in case_summaries if c["dye"] == dye}

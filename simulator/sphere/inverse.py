@@ -10,7 +10,8 @@ Method (``docs/sphere.md``):
    uniform on ``g``. Where a posterior presses against a side of the box (``diagnostics.at_box_edge``), that side
    moves out by a factor 4 and the emulator is rebuilt, at most ``box_retries`` times (``summary["boxes"]``).
 2. **Emulator.** One per file, or one per group of rows whose pilots lie within a factor 3 of each other
-   (:func:`group_rows`). ``n`` full simulations of the real geometry (:mod:`simulator.sphere.forward`) at scrambled-Sobol
+   (:func:`group_rows`). ``n`` full simulations of the real geometry (:mod:`simulator.sphere.forward`) at \
+scrambled-Sobol
    points of the box (independent seeds), each giving the diffuse light into the two ports,
    ``ur1 - ru`` and ``ut1 - tu``, with its binomial variance; the adding-doubling ``uru`` and ``utu`` at the same
    points. Each is interpolated by the calibration package's radial-basis smoother

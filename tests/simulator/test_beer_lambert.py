@@ -139,7 +139,8 @@ def _check(res, key, ref, extra=0.0):
     n = res.provenance.photons
     sigma = _sigma(ref, n)
     assert abs(got - ref) < 4 * sigma + extra, (
-        f"{'+'.join(keys)}: MC {got:.7g} vs exact {ref:.7g} (sigma {sigma:.2g}, {(got - ref) / max(sigma, 1e-300):+.2f})"
+        f"{'+'.join(keys)}: MC {got:.7g} vs exact {ref:.7g} "
+        f"(sigma {sigma:.2g}, {(got - ref) / max(sigma, 1e-300):+.2f})"
     )
 
 

@@ -255,7 +255,7 @@ def _silhouette_distance_px(scene: Scene, cam_index: int) -> np.ndarray:
     centres = np.stack([cx.ravel(), cy.ravel()], axis=1)
     inside = MplPath(hull).contains_points(centres)
     dist = np.full(centres.shape[0], np.inf)
-    for a, b in zip(hull, np.roll(hull, -1, axis=0)):
+    for a, b in zip(hull, np.roll(hull, -1, axis=0), strict=True):
         ab = b - a
         t = np.clip(((centres - a) @ ab) / (ab @ ab), 0.0, 1.0)
         dist = np.minimum(dist, np.linalg.norm(centres - (a + t[:, None] * ab), axis=1))

@@ -33,11 +33,11 @@ from scipy import stats
 
 from simulator import simulate
 from simulator.checks import MIN_COUNTS, N_SIGMA, Checks, run_checks
-
-STOKES_EXPECTED = "Stokes loss = emission events x mean energy lost"
 from simulator.lower import lower_scene
 from simulator.result import SimulationResult
 from simulator.scene import Scene
+
+STOKES_EXPECTED = "Stokes loss = emission events x mean energy lost"
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "fluorescein_cuvette.json"
 GRID = {"start_nm": 400.0, "stop_nm": 700.0, "step_nm": 2.0}
@@ -183,9 +183,9 @@ def test_detector_energy_value_is_the_ledger_fraction(example, slab):
     """The detected-energy value is the fraction of the launched energy: for a whole-face detector on the face
     opposite the entry it is the T_unscattered + T_diffuse energy (bins are tallied at the bin centre, and the
     488 / 633 nm lines are bin centres, so the two agree to rounding)."""
-    for (scene, r), det, parts in ((example, "transmitted", ("T_unscattered", "T_diffuse")),
-                                   (slab, "bottom", ("T_unscattered", "T_diffuse")),
-                                   (slab, "top", ("R_specular", "R_diffuse"))):
+    for (_scene, r), det, parts in ((example, "transmitted", ("T_unscattered", "T_diffuse")),
+                                    (slab, "bottom", ("T_unscattered", "T_diffuse")),
+                                    (slab, "top", ("R_specular", "R_diffuse"))):
         value = _check(r.checks, f"detector '{det}': detected energy <= emitted energy").value
         assert value == pytest.approx(sum(r.energy_ledger[k] for k in parts), abs=1e-9), (det, value)
 

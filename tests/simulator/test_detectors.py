@@ -58,7 +58,8 @@ NESTED_ANGLES = (10.0, 25.0, 60.0)
 
 def _scene() -> dict:
     detectors = [{"name": f, "face": f} for f in FACES]
-    detectors += [{"name": k, "face": "+y", "aperture_radius_cm": a, "centre_cm": list(c)} for k, (a, c) in DISKS.items()]
+    detectors += [{"name": k, "face": "+y", "aperture_radius_cm": a, "centre_cm": list(c)}
+                  for k, (a, c) in DISKS.items()]
     detectors.append({"name": "cone", "face": "+y", "acceptance_half_angle_deg": CONE_DEG})
     detectors += [{"name": f"r{r}", "face": "+z", "aperture_radius_cm": r} for r in NESTED_RADII]
     detectors += [{"name": f"deg{t}", "face": "+z", "acceptance_half_angle_deg": t} for t in NESTED_ANGLES]
@@ -131,10 +132,10 @@ def beer_lambert_average(f, n: int = 64, splits=()) -> float:
     mu = math.log(10.0) * A
     edges = [-HALF, *sorted(splits), HALF]
     total = 0.0
-    for lo, hi in zip(edges[:-1], edges[1:]):
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
         xs, ws = _gauss(n, lo, hi)
         dens = mu * np.exp(-mu * (xs + HALF)) / (1.0 - math.exp(-mu))
-        total += float(sum(w * d * f(x) for x, w, d in zip(xs, ws, dens)))
+        total += float(sum(w * d * f(x) for x, w, d in zip(xs, ws, dens, strict=True)))
     return total
 
 
@@ -143,7 +144,8 @@ P_FLUORESCENCE = QY * (1.0 - 10.0 ** (-A))
 
 def _check(got: float, expected: float, n: int = N_PHOTONS, bias: float = 1e-6):
     sd = math.sqrt(expected * (1.0 - expected) / n)
-    assert abs(got - expected) < 4 * sd + bias, f"got {got}, expected {expected}, sd {sd}, dev {(got - expected) / sd:.2f}"
+    assert abs(got - expected) < 4 * sd + bias, (
+        f"got {got}, expected {expected}, sd {sd}, dev {(got - expected) / sd:.2f}")
 
 
 def test_references_are_self_consistent():
@@ -237,11 +239,11 @@ def test_nested_apertures_and_cones(result):
             both = _counts(dets[f"r{r}_deg{t}"])
             # the intersection of aperture and cone is within each of them
             assert np.all(both <= _counts(dets[f"r{r}"])) and np.all(both <= _counts(dets[f"deg{t}"]))
-    for small, large in zip(NESTED_RADII[:-1], NESTED_RADII[1:]):
+    for small, large in zip(NESTED_RADII[:-1], NESTED_RADII[1:], strict=True):
         assert np.all(_counts(dets[f"r{small}"]) <= _counts(dets[f"r{large}"]))
         for t in NESTED_ANGLES:
             assert np.all(_counts(dets[f"r{small}_deg{t}"]) <= _counts(dets[f"r{large}_deg{t}"]))
-    for small, large in zip(NESTED_ANGLES[:-1], NESTED_ANGLES[1:]):
+    for small, large in zip(NESTED_ANGLES[:-1], NESTED_ANGLES[1:], strict=True):
         assert np.all(_counts(dets[f"deg{small}"]) <= _counts(dets[f"deg{large}"]))
     assert np.all(_counts(dets[f"r{NESTED_RADII[-1]}"]) <= whole)
     assert np.all(_counts(dets[f"deg{NESTED_ANGLES[-1]}"]) <= whole)
@@ -444,10 +446,14 @@ def test_transmitted_spectrum_of_a_spectral_source(quantity):
     n_ph = 100_000
     if quantity == "photon":
         spectrum = {"wavelength_nm": [420.0, 440.0, 450.0, 480.0], "values": [0.0, 3.0, 1.0, 2.0]}
-        density = lambda lam: np.interp(lam, spectrum["wavelength_nm"], spectrum["values"], left=0.0, right=0.0)
+
+        def density(lam):
+            return np.interp(lam, spectrum["wavelength_nm"], spectrum["values"], left=0.0, right=0.0)
     else:
         spectrum = {"wavelength_nm": [420.0, 480.0], "values": [1.0, 1.0], "quantity": "power"}
-        density = lambda lam: np.where((lam >= 420.0) & (lam <= 480.0), lam, 0.0)
+
+        def density(lam):
+            return np.where((lam >= 420.0) & (lam <= 480.0), lam, 0.0)
     step = 4.0
     scene = {
         "geometry": {"kind": "cuvette", "inner_size_cm": [1.0, 1.0, 1.0], "n_medium": 1.0, "n_outside": 1.0},
@@ -469,6 +475,7 @@ def test_transmitted_spectrum_of_a_spectral_source(quantity):
     p = mass / mass.sum()
     sd = np.sqrt(n_ph * p * (1 - p))
     assert np.all(counts[p == 0] == 0)
-    assert np.all(np.abs(counts - n_ph * p) <= 4 * sd + 1e-3 * n_ph * p + 1e-9), np.abs(counts - n_ph * p) / (sd + 1e-300)
+    assert np.all(np.abs(counts - n_ph * p) <= 4 * sd + 1e-3 * n_ph * p + 1e-9), (
+        np.abs(counts - n_ph * p) / (sd + 1e-300))
     # energy: the launched photons' mean energy is <1/lambda>; all of it is transmitted
     assert res.energy_ledger["T_unscattered"] == pytest.approx(1.0, abs=1e-12)

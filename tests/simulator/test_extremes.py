@@ -262,8 +262,8 @@ def test_one_bin_grid_slab():
 # glass/air surface and a partial (Fresnel) reflection at the glass/medium interface, with nothing in a clear medium
 # to end the path. The kernel documents that work per photon is bounded ("by max_interactions and by
 # max_interface_streak consecutive interface events without an interaction ... both tallied as truncated"), so such
-# a photon must end as ``truncated`` in bounded time. Each case runs in a subprocess with a timeout so that a hang fails the
-# test instead of hanging the suite; a correct kernel finishes each in ~1-2 s (mostly interpreter start-up).
+# a photon must end as ``truncated`` in bounded time. Each case runs in a subprocess with a timeout so that a hang
+# fails the test instead of hanging the suite; a correct kernel finishes each in ~1-2 s (mostly interpreter start-up).
 WAVEGUIDE_TIMEOUT_S = 15.0
 _FLUOROPHORE_CLEAR_AT_EMISSION = {"name": "dye", "concentration_M": 1e-4, "quantum_yield": 1.0,
                                   "extinction": EXTINCTION_BLUE, "emission": EMISSION_RED}

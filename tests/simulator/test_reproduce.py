@@ -99,7 +99,7 @@ def test_intralipid_numbers():
     # van Staveren et al. 1991 (VTS): mu_s = VF 2.54e9 lambda^-2.4 mm^-1; VTS's test: 5.460981 mm^-1 at 600 nm, VF 0.01
     mus_600 = m["scattering_per_cm"]["at_500nm_per_cm"] * (600.0 / 500.0) ** -2.4
     assert math.isclose(mus_600, 54.60981, rel_tol=1e-6)
-    g = dict(zip(m["anisotropy"]["wavelength_nm"], m["anisotropy"]["values"]))
+    g = dict(zip(m["anisotropy"]["wavelength_nm"], m["anisotropy"]["values"], strict=True))
     assert math.isclose(g[400.0], 1.1 - 5.8e-4 * 400.0) and math.isclose(g[800.0], 1.1 - 5.8e-4 * 800.0)
 
 

@@ -7,7 +7,8 @@ Reference: D. Blackman & S. Vigna, "Scrambled linear pseudorandom number generat
     s[2] ^= s[0];  s[3] ^= s[1];  s[1] ^= s[2];  s[0] ^= s[3];  s[2] ^= t;  s[3] = rotl(s[3], 45);
 
 The kernel maps the 64-bit output x to the double ((x >> 12) + 1/2) * 2**-52 (the top 52 bits, centred in
-their cell; exactly representable, so the largest value is 1 - 2**-53 < 1). The pure-Python reference below uses unbounded ints masked to 64 bits.
+their cell; exactly representable, so the largest value is 1 - 2**-53 < 1). The pure-Python reference below uses \
+unbounded ints masked to 64 bits.
 
 Statistical checks use N = 1e6 draws from a fixed seed (so they are deterministic) and 5-standard-error
 bounds, with the standard errors of a U(0, 1) sample: sd(mean) = sqrt(1/12 / N) = 2.9e-4;

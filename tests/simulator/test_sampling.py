@@ -151,7 +151,7 @@ def _hg_isotropic_allowance(g):
 
 @pytest.fixture(scope="module")
 def hg_grid_samples():
-    return {g: _apply(lambda u: sample_hg_cos(g, u), U_GRID) for g in HG_G_VALUES}
+    return {g: _apply(lambda u, g=g: sample_hg_cos(g, u), U_GRID) for g in HG_G_VALUES}
 
 
 @pytest.mark.parametrize("g", HG_G_VALUES)
@@ -279,7 +279,7 @@ def test_fresnel_matches_born_wolf_angle_forms(n1, n2):
     # angle by ~EPS/sin(theta_i) <= 2e-13 rad where |dR/dtheta| < 100 (the sqrt singularity 1e-3 rad away).
     theta = np.linspace(1e-3, _theta_max(n1, n2) - 1e-3, 400)
     ref_r, ref_cos_t = _fresnel_reference(n1, n2, theta)
-    for th, rr, rc in zip(theta, ref_r, ref_cos_t):
+    for th, rr, rc in zip(theta, ref_r, ref_cos_t, strict=True):
         r, cos_t = fresnel_reflectance(n1, n2, math.cos(th))
         assert 0.0 <= r <= 1.0
         assert r == pytest.approx(rr, abs=1e-10)
@@ -510,7 +510,7 @@ def _dot_tolerance(uz):
 
 def test_rotate_random_directions_unit_and_deflection_cosine():
     v, cos_t, phi = _random_rotation_inputs(2000, 7)
-    for (ux, uy, uz), ct, ph in zip(v, cos_t, phi):
+    for (ux, uy, uz), ct, ph in zip(v, cos_t, phi, strict=True):
         n = np.array(rotate_direction(ux, uy, uz, ct, ph))
         assert abs(math.sqrt(n @ n) - 1.0) <= 4 * EPS  # renormalised in the kernel
         assert abs(n @ (ux, uy, uz) - ct) <= _dot_tolerance(uz)
@@ -521,7 +521,8 @@ def test_rotate_near_pole(uz):
     # uz = +-1 and +-(1 - 1e-13) take the pole branch; +-(1 - 2e-12) the general branch just past it.
     s = math.sqrt(1.0 - uz * uz)
     rng = np.random.default_rng(11)
-    for a, ct, ph in zip(rng.uniform(0, 2 * math.pi, 200), rng.uniform(-1, 1, 200), rng.uniform(0, 2 * math.pi, 200)):
+    for a, ct, ph in zip(rng.uniform(0, 2 * math.pi, 200), rng.uniform(-1, 1, 200), rng.uniform(0, 2 * math.pi, 200),
+                         strict=True):
         u = np.array((s * math.cos(a), s * math.sin(a), uz))
         n = np.array(rotate_direction(u[0], u[1], u[2], ct, ph))
         assert abs(math.sqrt(n @ n) - 1.0) <= 4 * EPS
@@ -543,7 +544,7 @@ def test_rotate_azimuth_geometry():
     v = np.vstack((v, [(0.0, 0.0, 1.0), (0.0, 0.0, -1.0)]))
     cos_t = np.concatenate((cos_t, [0.3, -0.6]))
     phis = 2.0 * math.pi * (np.arange(16) + 0.5) / 16
-    for u, ct in zip(v, cos_t):
+    for u, ct in zip(v, cos_t, strict=True):
         ns = np.array([rotate_direction(u[0], u[1], u[2], ct, ph) for ph in phis])
         np.testing.assert_allclose(ns.mean(axis=0), ct * u, atol=1e-12)
         st2 = 1.0 - ct * ct
@@ -554,6 +555,6 @@ def test_rotate_azimuth_geometry():
 
 def test_rotate_forward_and_backward():
     v, _, phi = _random_rotation_inputs(100, 5)
-    for u, ph in zip(v, phi):
+    for u, ph in zip(v, phi, strict=True):
         np.testing.assert_allclose(rotate_direction(u[0], u[1], u[2], 1.0, ph), u, atol=8 * EPS)
         np.testing.assert_allclose(rotate_direction(u[0], u[1], u[2], -1.0, ph), -u, atol=8 * EPS)

@@ -422,7 +422,7 @@ def test_a_user_fluorophore_imported_from_csv_simulates_its_emission_spectrum(tm
         # chi-square on groups of adjacent bins with >= 10 expected counts each
         expected = n * p_bin
         obs_g, exp_g, acc_o, acc_e = [], [], 0, 0.0
-        for kk, ee in zip(k, expected):
+        for kk, ee in zip(k, expected, strict=True):
             acc_o += kk
             acc_e += ee
             if acc_e >= 10:
