@@ -2,7 +2,8 @@
 
 ``fluorosim simulate SCENE.json [--photons N] [--seed S] [--estimator E] [--quality Q | --target-relative-error
 E] [--time-budget S] [--threads T] [--scheduler tcp://HOST:PORT] [--output OUT.json]`` validates the scene,
-runs it (on a Dask cluster with ``--scheduler``: same result) and writes the result as JSON (stdout without ``--output``); a progress bar appears on stderr once a run
+runs it (on a Dask cluster with ``--scheduler``: same result) and writes the result as JSON \
+(stdout without ``--output``); a progress bar appears on stderr once a run
 has taken more than a second. A bad scene exits with status 2 and one line per problem, naming the field. With
 cameras in the scene and ``--output OUT.json``, each camera's arrays go to ``OUT.camera-NAME.npz`` and its sRGB
 rendering to ``OUT.camera-NAME.png``.
@@ -18,12 +19,15 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from pydantic import ValidationError
 
 from .clitools import err, fail, format_validation_error, open_runner
+
+if TYPE_CHECKING:  # rich.progress is imported when a bar first appears (CLI start-up laziness)
+    from rich.progress import Progress, TaskID
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="fluorosim: spectral Monte Carlo of "
                   "fluorescent, scattering media in slabs and cuvettes.")
@@ -50,8 +54,8 @@ class _LazyProgress:
         self.t0 = time.perf_counter()
         self.delay_s = delay_s
         self.enabled = enabled
-        self.bar = None
-        self.task = None
+        self.bar: Progress | None = None
+        self.task: TaskID | None = None
 
     def __call__(self, done: int, total: int) -> None:
         if not self.enabled:
@@ -65,6 +69,7 @@ class _LazyProgress:
                                 " photons"), TimeRemainingColumn(), console=err, transient=True)
             self.bar.start()
             self.task = self.bar.add_task("sim", total=total)
+        assert self.task is not None  # added with the bar
         self.bar.update(self.task, completed=done)
 
     def close(self) -> None:
@@ -232,9 +237,11 @@ def reproduce(
     for dye, rows in summary["spectral_agreement"].items():
         a = rows.get(f"{mod.MAIN_CONCENTRATION_M:g}")
         if a is not None:
-            err.print(f"  {dye} {mod.MAIN_CONCENTRATION_M:g} M, side: spectral angle {a['spectral_angle_deg']:.1f} deg, "
+            err.print(f"  {dye} {mod.MAIN_CONCENTRATION_M:g} M, side: spectral angle "
+                      f"{a['spectral_angle_deg']:.1f} deg, "
                       f"centroid shift {a['centroid_shift_nm']:+.1f} +- {a['centroid_shift_nm_stderr']:.1f} nm "
-                      f"(expected {a['expected_centroid_shift_nm']:+.1f} +- {a['model_centroid_uncertainty_nm']:.1f} nm: "
+                      f"(expected {a['expected_centroid_shift_nm']:+.1f} +- "
+                      f"{a['model_centroid_uncertainty_nm']:.1f} nm: "
                       f"{a['verdict'].replace('_', ' ')})", highlight=False)
         else:
             err.print(f"  {dye} {mod.MAIN_CONCENTRATION_M:g} M, side: too few fluorescence photons to assess",
