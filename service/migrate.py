@@ -17,19 +17,19 @@ from sqlalchemy.exc import DBAPIError
 from spectra_db import migrate as spectra_migrate
 from spectra_db.engine import get_engine
 
-from .models import Base
-
 MIGRATIONS = Path(__file__).with_name("migrations")
 VERSION_TABLE = "alembic_version_service"
 ADOPTED = "service_0001"
 """The revision whose tables the spectra chain's revision 0002 created before the chains were split (same DDL)."""
+ADOPTED_TABLES = frozenset({"jobs", "job_results"})
+"""The tables of :data:`ADOPTED`."""
 
 
 def _adopt(engine: Engine) -> bool:
     """Stamp a database whose jobs tables the spectra chain created (fluorosim before the split) at
     :data:`ADOPTED` instead of creating them again; returns whether it did. Nothing stored is changed."""
     tables = set(inspect(engine).get_table_names())
-    if VERSION_TABLE in tables or not set(Base.metadata.tables) <= tables:
+    if VERSION_TABLE in tables or not ADOPTED_TABLES <= tables:
         return False
     command.stamp(spectra_migrate.alembic_config(engine, MIGRATIONS), ADOPTED)
     return True

@@ -35,6 +35,7 @@ class Job(Base):
         Index("ix_jobs_kind_created", "kind", "created_at"),
         Index("ix_jobs_created", "created_at"),
         Index("ix_jobs_cache_key", "cache_key"),
+        Index("ix_jobs_owner_created", "owner", "created_at"),  # service_0002: a key's own jobs, newest first
     )
 
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
@@ -55,6 +56,11 @@ class Job(Base):
     started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    owner: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    """The id of the API key that submitted the job (service_0002); None for jobs of an open service or from
+    before keys existed (visible to admin keys only once authentication is on)."""
+    photons_done: Mapped[int | None] = mapped_column(BigInteger, nullable=True)
+    """Photons the job actually ran (its result's provenance), charged to its key's daily quota."""
 
 
 class JobResult(Base):
@@ -64,3 +70,56 @@ class JobResult(Base):
 
     job_id: Mapped[str] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), primary_key=True)
     body: Mapped[str] = mapped_column(Text)
+
+
+class ApiKey(Base):
+    """An API key (service_0002): only its SHA-256 is stored; the key itself is shown once, when created."""
+
+    __tablename__ = "api_keys"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    name: Mapped[str] = mapped_column(String(100), unique=True)
+    key_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    """Hex SHA-256 of the key (a random 256-bit token: a fast hash is enough, no password KDF needed)."""
+    scope: Mapped[str] = mapped_column(String(10))
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    revoked_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    max_active_jobs: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    """Queued plus running jobs of this key (None: the service's default, ``FLUOROSIM_KEY_MAX_ACTIVE_JOBS``)."""
+    photons_per_day: Mapped[int | None] = mapped_column(BigInteger, nullable=True)
+    max_stored_bytes: Mapped[int | None] = mapped_column(BigInteger, nullable=True)
+
+
+class AuditEntry(Base):
+    """One write through the service or the keys command line: who (key name), what, on what, when."""
+
+    __tablename__ = "audit_log"
+    __table_args__ = (Index("ix_audit_at", "at"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    key_name: Mapped[str | None] = mapped_column(String(100), nullable=True)
+    action: Mapped[str] = mapped_column(String(50))
+    target: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    detail: Mapped[str | None] = mapped_column(Text, nullable=True)
+
+
+class ServiceLock(Base):
+    """One row per lock: an admission updates its row first, which serialises admissions across processes and
+    connections on SQLite (the write lock) and PostgreSQL (the row lock) alike."""
+
+    __tablename__ = "service_locks"
+
+    name: Mapped[str] = mapped_column(String(50), primary_key=True)
+    n: Mapped[int] = mapped_column(BigInteger, default=0)
+
+
+class RecordOwner(Base):
+    """Who imported a record version through the service (user records live beside the shipped ones)."""
+
+    __tablename__ = "record_owners"
+
+    record_id: Mapped[str] = mapped_column(String(100), primary_key=True)
+    version: Mapped[int] = mapped_column(Integer, primary_key=True)
+    key_name: Mapped[str | None] = mapped_column(String(100), nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)

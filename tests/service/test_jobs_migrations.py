@@ -62,14 +62,17 @@ def test_a_database_of_the_start_commit_migrates_and_keeps_everything(tmp_path):
     assert _rows(path, "select version_num from alembic_version") == [("0002",)]
     assert len(before[0]) == 2 and len(before[2]) == 1
 
+    old_columns = [r[1] for r in _rows(path, "pragma table_info(jobs)")]
     engine = service_migrate.open_engine(f"sqlite:///{path}")
-    after = [_rows(path, q) for q in queries[:2]]
-    assert after == before[:2]  # the jobs and the result, byte for byte
+    after = [_rows(path, f"select {', '.join(old_columns)} from jobs order by id"), _rows(path, queries[1])]
+    assert after == before[:2]  # the jobs (every column they had) and the result, byte for byte
+    # service_0002 added the jobs' owner (none: they predate keys) and the photons they ran
+    assert _rows(path, "select owner, photons_done from jobs") == [(None, None), (None, None)]
     user = [r for r in _rows(path, queries[2]) if r[1] == "old_user_dye"]
     assert user == before[2]
     assert [r for r in _rows(path, queries[3]) if r[1] == user[0][0]] == before[3]
     assert _rows(path, "select version_num from alembic_version") == [("0002",)]
-    assert _rows(path, f"select version_num from {service_migrate.VERSION_TABLE}") == [(service_migrate.ADOPTED,)]
+    assert _rows(path, f"select version_num from {service_migrate.VERSION_TABLE}") == [("service_0002",)]
 
     store = JobStore(engine)
     assert store.result(SUCCEEDED) == '{"ledger": {"R": 0.25}}'
@@ -87,11 +90,11 @@ def test_a_new_database_has_both_chains_at_their_heads_with_the_same_tables(tmp_
     new = tmp_path / "new.db"
     engine = service_migrate.open_engine(f"sqlite:///{new}")
     assert spectra_migrate.current_heads(engine) == ("0002",)
-    assert spectra_migrate.current_heads(engine, service_migrate.VERSION_TABLE) == ("service_0001",)
+    assert spectra_migrate.current_heads(engine, service_migrate.VERSION_TABLE) == ("service_0002",)
     schema = "select type, name, sql from sqlite_master where name not like 'sqlite_%' order by type, name"
     assert _rows(new, schema) == _rows(old, schema)
     service_migrate.upgrade(engine)  # at the head: nothing to do, and no error
-    assert spectra_migrate.current_heads(engine, service_migrate.VERSION_TABLE) == ("service_0001",)
+    assert spectra_migrate.current_heads(engine, service_migrate.VERSION_TABLE) == ("service_0002",)
 
 
 def test_neither_chain_proposes_dropping_the_other_ones_tables(tmp_path):

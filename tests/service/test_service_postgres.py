@@ -3,12 +3,13 @@ server (the throw-away server of ``tests/pg_support.py``): the same state machin
 
 from __future__ import annotations
 
+from alembic import command
 from pg_support import pg_url  # noqa: F401  (the server fixture)
 from service_support import exercise_store
 
-from service.migrate import ADOPTED, VERSION_TABLE, open_engine, upgrade
+from service.migrate import ADOPTED, MIGRATIONS, VERSION_TABLE, open_engine, upgrade
 from service.store import JobStore
-from spectra_db.migrate import current_heads
+from spectra_db.migrate import alembic_config, current_heads
 
 
 def test_store_state_machine_on_postgresql(pg_url):  # noqa: F811
@@ -21,8 +22,9 @@ def test_jobs_tables_created_before_the_chains_split_are_adopted_on_postgresql(p
     # written by the start commit's own code)
     engine = open_engine(pg_url)
     row = JobStore(engine).create("simulation", '{"kept": true}', cache_key="c" * 64, code_version="1")
+    command.downgrade(alembic_config(engine, MIGRATIONS), ADOPTED)  # the tables of before the split
     with engine.begin() as conn:
         conn.exec_driver_sql(f"drop table {VERSION_TABLE}")
-    upgrade(engine)
-    assert current_heads(engine, VERSION_TABLE) == (ADOPTED,)
+    upgrade(engine)  # adopted at ADOPTED, then migrated to the head
+    assert current_heads(engine, VERSION_TABLE) == ("service_0002",)
     assert JobStore(engine).request(row.id) == '{"kept": true}'
