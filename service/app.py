@@ -11,8 +11,10 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import traceback
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
+from datetime import timedelta
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -22,13 +24,17 @@ from fastapi.responses import JSONResponse
 from pydantic.json_schema import models_json_schema
 from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.middleware.cors import CORSMiddleware
+from starlette.middleware.trustedhost import TrustedHostMiddleware
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from simulator.scene import Scene
 from spectra_db import SpectraRepository
 
 from .errors import ServiceError, error_body, request_validation_items, summary
+from .keys import KeyStore
 from .migrate import open_engine
+from .models import utcnow
 from .pool import WorkerPool
 from .routes import dyes, health, jobs
 from .settings import Settings
@@ -51,6 +57,19 @@ async def _start(state: ServiceState) -> None:
             await asyncio.sleep(delay)
             delay = min(2 * delay, 10.0)
     store = JobStore(engine)
+    keys = KeyStore(engine)
+    if s.admin_key is not None and await asyncio.to_thread(keys.ensure, "admin", s.admin_key.get_secret_value()):
+        log.info("FLUOROSIM_ADMIN_KEY stored as the admin key 'admin' (its hash only)")
+    n_keys = await asyncio.to_thread(keys.count)
+    if s.auth == "required":
+        log.info("authentication required: %d API key(s) in the database%s", n_keys,
+                 "" if n_keys else "; create one with `fluorosim keys create NAME --scope admin`")
+    elif n_keys:
+        log.info("authentication on: %d API key(s) in the database", n_keys)
+    else:
+        log.warning("OPEN SERVICE: no API key exists and FLUOROSIM_AUTH is not 'required', so every request is "
+                    "allowed (loopback only); `fluorosim keys create NAME --scope admin` turns authentication on")
+    state.keys = keys
     state.engine = engine
     state.store = store
     state.repo = SpectraRepository(engine)
@@ -62,7 +81,29 @@ async def _start(state: ServiceState) -> None:
     pool = WorkerPool(s, store)
     pool.start()
     state.pool = pool
+    state.tasks.append(asyncio.create_task(_retention(state)))
     await pool.supervise()
+
+
+RETENTION_EVERY_S = 600.0
+"""How often old jobs are purged (``FLUOROSIM_RETENTION_DAYS``)."""
+
+
+async def _retention(state: ServiceState) -> None:
+    """Delete jobs finished more than ``retention_days`` ago (and drop cancelled jobs' request bodies), now and
+    every :data:`RETENTION_EVERY_S`."""
+    days = state.settings.retention_days
+    while not state.stopping and state.store is not None:
+        try:
+            cutoff = utcnow() - timedelta(days=days) if days > 0 else utcnow() - timedelta(days=365_000)
+            n = await asyncio.to_thread(state.store.purge, cutoff)
+            if n:
+                log.info("retention: deleted %d job(s) finished more than %g days ago", n, days)
+        except asyncio.CancelledError:
+            raise
+        except Exception:
+            log.warning("retention round failed", exc_info=True)
+        await asyncio.sleep(RETENTION_EVERY_S)
 
 
 @asynccontextmanager
@@ -79,8 +120,11 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
             await task
         except (asyncio.CancelledError, Exception):
             pass
+        for t in state.tasks[1:]:
+            t.cancel()
         if state.pool is not None:
             await asyncio.to_thread(state.pool.stop)
+        await asyncio.to_thread(state.renderer.stop)
 
 
 class BodyLimit:
@@ -138,6 +182,108 @@ class BodyLimit:
         return await self.app(scope, replayed, send)
 
 
+async def _send_error(send: Send, status: int, detail: str, field: str, headers: list | None = None) -> None:
+    body = json.dumps(error_body(detail, [{"field": field, "message": detail}])).encode()
+    await send({"type": "http.response.start", "status": status,
+                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
+                            *(headers or [])]})
+    await send({"type": "http.response.body", "body": body})
+
+
+class TrustedHosts(TrustedHostMiddleware):
+    """Starlette's TrustedHostMiddleware (``FLUOROSIM_ALLOWED_HOSTS``) answering with the service's error body: a
+    page on another site that rebinds its DNS name to 127.0.0.1 sends its own name as ``Host`` and is refused."""
+
+    def __init__(self, app: ASGIApp, allowed_hosts: list[str]):
+        async def passed(scope: Scope, receive: Receive, send: Send) -> None:
+            scope["fluorosim.host_ok"] = True
+            await app(scope, receive, send)
+
+        super().__init__(passed, allowed_hosts=allowed_hosts, www_redirect=False)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            return await super().__call__(scope, receive, send)
+        refused = False
+
+        async def checked(message: Message) -> None:
+            nonlocal refused
+            if scope.get("fluorosim.host_ok"):
+                return await send(message)
+            if message["type"] == "http.response.start":
+                refused = True
+                host = dict(scope["headers"]).get(b"host", b"").decode("latin-1")[:100]
+                await _send_error(send, 400, f"the Host header {host!r} is not one of this service's names "
+                                  "(FLUOROSIM_ALLOWED_HOSTS)", "header.host")
+
+        await super().__call__(scope, receive, checked)
+
+
+JSON_MEDIA = ("application/json",)
+
+
+def _is_json(content_type: str) -> bool:
+    media = content_type.split(";", 1)[0].strip().lower()
+    return media in JSON_MEDIA or (media.startswith("application/") and media.endswith("+json"))
+
+
+class JsonOnly:
+    """ASGI middleware: a POST, PUT, PATCH or DELETE with a body, and every POST, must say
+    ``Content-Type: application/json`` (415 otherwise). A web page on another site can send ``text/plain``,
+    form-encoded or body-less POSTs without a CORS preflight; it cannot send ``application/json``."""
+
+    def __init__(self, app: ASGIApp):
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http" and scope["method"] in ("POST", "PUT", "PATCH"):
+            ctype = ""
+            for k, v in scope["headers"]:
+                if k == b"content-type":
+                    ctype = v.decode("latin-1")
+                    break
+            if not _is_json(ctype):
+                got = f"got {ctype[:100]!r}" if ctype else "none was sent"
+                return await _send_error(send, 415, f"this endpoint takes 'Content-Type: application/json' ({got})",
+                                         "header.content-type")
+        await self.app(scope, receive, send)
+
+
+MAX_TRACEBACK_CHARS = 8000
+"""An unexpected error's traceback is logged once, its last frames and at most this many characters."""
+
+
+class CatchAll:
+    """ASGI middleware inside Starlette's ServerErrorMiddleware: an exception no handler took is answered with
+    the service's 500 body and logged once, bounded (ServerErrorMiddleware would log it and re-raise it to the
+    server, which logs it again; a RecursionError's traceback is a thousand frames)."""
+
+    def __init__(self, app: ASGIApp):
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        started = False
+
+        async def tracked(message: Message) -> None:
+            nonlocal started
+            if message["type"] == "http.response.start":
+                started = True
+            await send(message)
+
+        try:
+            await self.app(scope, receive, tracked)
+        except Exception as exc:
+            tb = "".join(traceback.format_exception(exc, limit=-12))
+            if len(tb) > MAX_TRACEBACK_CHARS:
+                tb = "...\n" + tb[-MAX_TRACEBACK_CHARS:]
+            log.error("unexpected error on %s %s:\n%s", scope["method"], scope["path"], tb)
+            if not started:
+                msg = f"internal error ({type(exc).__name__}); the service log has the details"
+                await _send_error(send, 500, msg, "")
+
+
 def _error(status: int, detail: str, errors: list[dict[str, str]] | None = None,
            headers: dict[str, str] | None = None) -> JSONResponse:
     return JSONResponse(error_body(detail, errors), status_code=status, headers=headers)
@@ -167,10 +313,26 @@ def _install_handlers(app: FastAPI) -> None:
         return _error(503, "the database is unavailable or busy; try again", headers={
             "Retry-After": str(request.app.state.service.settings.retry_after_s)})
 
-    @app.exception_handler(Exception)
-    async def _unexpected(request: Request, exc: Exception):  # a bug: logged with its traceback
-        log.exception("unexpected error on %s %s", request.method, request.url.path)
-        return _error(500, f"internal error ({type(exc).__name__}); the service log has the details")
+
+
+COMMON = {"400": "The Host header is not one of this service's names (FLUOROSIM_ALLOWED_HOSTS).",
+          "401": "No valid API key (`Authorization: Bearer KEY`; unknown or revoked keys too).",
+          "403": "The key lacks the scope this request needs."}
+POSTS = {"413": "The body is over the size limit (FLUOROSIM_MAX_BODY_BYTES).",
+         "415": "The body is not `Content-Type: application/json` (every POST)."}
+
+
+def _common_responses(schema: dict[str, Any]) -> None:
+    """Document the answers of the middleware and of authentication on every operation (the same error body)."""
+    ref = {"content": {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorPublic"}}}}
+    schema["components"].setdefault("securitySchemes", {})["bearer"] = {
+        "type": "http", "scheme": "bearer", "description": "An API key (`fluorosim keys create`)."}
+    for ops in schema.get("paths", {}).values():
+        for method, op in ops.items():
+            extra = {**COMMON, **(POSTS if method == "post" else {})}
+            for code, text in extra.items():
+                op.setdefault("responses", {}).setdefault(code, {"description": text, **ref})
+            op.setdefault("security", [{"bearer": []}, {}])  # a key, or none where the service allows it
 
 
 def _openapi(app: FastAPI) -> Callable[[], dict[str, Any]]:
@@ -182,6 +344,7 @@ def _openapi(app: FastAPI) -> Callable[[], dict[str, Any]]:
         comps = schema.setdefault("components", {}).setdefault("schemas", {})
         for name, s in defs.get("$defs", {}).items():
             comps.setdefault(name, s)
+        _common_responses(schema)
         app.openapi_schema = schema
         return schema
 
@@ -201,7 +364,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   description="Spectra of the fluorosim database, and simulation and calibration jobs "
                               "(docs/service.md).")
     app.state.service = ServiceState(settings)
+    # the last added runs first: hosts, then CORS (only where configured), then body size and content type
+    app.add_middleware(CatchAll)
+    app.add_middleware(JsonOnly)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    if settings.origin_list():
+        app.add_middleware(CORSMiddleware, allow_origins=settings.origin_list(), allow_credentials=False,
+                           allow_methods=["GET", "POST", "DELETE"], allow_headers=["Authorization", "Content-Type"])
+    app.add_middleware(TrustedHosts, allowed_hosts=settings.host_list())
     _install_handlers(app)
     app.include_router(health.router)
     app.include_router(dyes.router)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ipaddress
 import os
 from typing import Annotated
 
@@ -10,12 +11,19 @@ import uvicorn
 from pydantic import ValidationError
 from rich.markup import escape
 
-from simulator.clitools import fail
+from simulator.clitools import err, fail
 from simulator.errors import flatten_validation_errors
 from simulator.runners import INSTALL_HINT
 
 from .app import create_app
 from .settings import Settings
+
+
+def _loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return host == "localhost"
 
 
 def serve(
@@ -26,6 +34,9 @@ def serve(
     log_level: Annotated[str, typer.Option(help="uvicorn log level.")] = "info",
 ) -> None:
     """Serve spectra queries and simulation / calibration jobs over HTTP (docs/service.md).
+
+    On any address other than loopback, API keys are required (FLUOROSIM_AUTH=required; keys: fluorosim keys
+    create). On loopback the service stays open until a key exists, and says so at start.
 
     Settings come from the environment (FLUOROSIM_DATABASE_URL, FLUOROSIM_MAX_PHOTONS, ...; docs/service.md).
     The HTTP server is one process (asyncio); --workers sets how many simulation processes run jobs.
@@ -44,5 +55,12 @@ def serve(
         except ImportError:
             fail(escape(f"FLUOROSIM_DASK_SCHEDULER is set ({settings.dask_scheduler}), but {INSTALL_HINT}"))
 
+    if not _loopback(host) and settings.auth != "required":
+        # reachable from other machines: never open (FLUOROSIM_AUTH=required)
+        settings = settings.model_copy(update={"auth": "required"})
+    if not _loopback(host) and settings.allowed_hosts == Settings.model_fields["allowed_hosts"].default:
+        err.print(f"[yellow]note:[/] binding {escape(host)}: requests must carry a Host header of "
+                  f"FLUOROSIM_ALLOWED_HOSTS ({settings.allowed_hosts}); set it to the names clients use",
+                  highlight=False)
     uvicorn.run(create_app(settings), host=host, port=port, log_level=log_level, timeout_graceful_shutdown=5,
                 proxy_headers=False, server_header=False)

@@ -11,6 +11,7 @@ from typing import Annotated, Any
 
 from fastapi import Depends, Request
 
+from simulator.jsonlimits import depth_problem
 from spectra_db import SpectraRepository
 
 from .errors import Busy, InputError
@@ -58,8 +59,17 @@ RepoDep = Annotated[SpectraRepository, Depends(get_repo)]
 
 
 async def json_body(request: Request) -> Any:
-    """The request body parsed as JSON (strict: NaN and infinity are refused); 422 naming the position when it
-    is not JSON."""
+    """The request body parsed as JSON (strict: NaN and infinity are refused, nesting bounded by
+    ``FLUOROSIM_MAX_NESTING_DEPTH``); 422 naming the position when it is not JSON."""
+    data = await _parse(request)
+    why = depth_problem(data, request.app.state.service.settings.max_nesting_depth)
+    if why is not None:
+        msg = f"{why} (FLUOROSIM_MAX_NESTING_DEPTH)"
+        raise InputError(f"invalid request: body: {msg}", [{"field": "body", "message": msg}])
+    return data
+
+
+async def _parse(request: Request) -> Any:
     raw = await request.body()
     if not raw.strip():
         raise InputError("invalid request: the body is empty; send a JSON object",

@@ -29,6 +29,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from simulator.api import scene_sha256, simulate
+from simulator.jsonlimits import depth_problem
 from simulator.resolve import has_references, resolve_references
 from simulator.scene import Scene
 from simulator.stopping import rule_for
@@ -76,6 +77,10 @@ def _resolve(data: dict, repo: SpectraRepository, prefix: str = "") -> dict:
         return data
     try:
         return resolve_references(data, repository=repo)
+    except RecursionError:  # bounded before (check_depth); a last guard, not a 500
+        field = prefix or "body"
+        raise InputError("invalid scene: nested too deeply", [{"field": field, "message": "nested too deeply"}]
+                         ) from None
     except (ValueError, TypeError, LookupError, ArithmeticError) as exc:
         field, msg = _field_of(str(exc))
         field = ".".join(p for p in (prefix, field) if p)
@@ -84,6 +89,32 @@ def _resolve(data: dict, repo: SpectraRepository, prefix: str = "") -> dict:
 
 def _limit(field: str, message: str) -> InputError:
     return InputError(f"{field}: {message}", [{"field": field, "message": message}])
+
+
+def check_depth(data: Any, limit: int, field: str = "body") -> None:
+    """Refuse JSON nested deeper than ``limit`` (before anything recurses over it)."""
+    why = depth_problem(data, limit)
+    if why is not None:
+        raise InputError(f"invalid request: {field}: {why} (FLUOROSIM_MAX_NESTING_DEPTH)",
+                         [{"field": field, "message": f"{why} (FLUOROSIM_MAX_NESTING_DEPTH)"}])
+
+
+RESULT_BYTES_PER_BIN = 5 * 24
+"""Result JSON per detector and spectral bin: five arrays (photons, fluorescence, their standard errors, the
+wavelength) of up to about 24 characters per number."""
+RESULT_BYTES_PER_CAMERA_CELL = 2 * 12
+"""Result JSON per camera pixel and band: two images of integer counts."""
+
+
+def estimated_result_bytes(scene: Scene) -> int:
+    """An upper estimate of a simulation result's JSON size, from its detectors, bins and cameras."""
+    grid = scene.spectral_grid
+    n = grid.n_bins * max(1, len(scene.detectors)) * RESULT_BYTES_PER_BIN
+    for cam in getattr(scene, "cameras", None) or []:
+        span = float(grid.stop_nm) - float(grid.start_nm)
+        bands = max(1, math.ceil(span / cam.band_nm) + 1)
+        n += cam.pixels[0] * cam.pixels[1] * bands * RESULT_BYTES_PER_CAMERA_CELL
+    return n
 
 
 def check_scene_limits(scene: Scene, settings: Settings, prefix: str = "") -> None:
@@ -103,6 +134,12 @@ def check_scene_limits(scene: Scene, settings: Settings, prefix: str = "") -> No
         raise _limit(f"{p}spectral_grid", f"{len(scene.detectors)} detectors x {scene.spectral_grid.n_bins:,} bins "
                                           f"= {bins:,} detector bins; at most {settings.max_detector_bins:,} on this "
                                           "service (FLUOROSIM_MAX_DETECTOR_BINS)")
+    size = estimated_result_bytes(scene)
+    if size > settings.max_result_bytes:
+        raise _limit(f"{p}spectral_grid", f"the result would take about {size:,} bytes ({len(scene.detectors)} "
+                                          f"detectors x {scene.spectral_grid.n_bins:,} bins, and cameras); at most "
+                                          f"{settings.max_result_bytes:,} on this service "
+                                          "(FLUOROSIM_MAX_RESULT_BYTES)")
 
 
 def _validate_scene(data: Any, repo: SpectraRepository, prefix: str = "") -> Scene:
@@ -129,6 +166,7 @@ def validate_simulation(data: Any, settings: Settings, repo: SpectraRepository) 
     InputError
         With one item per problem, naming the field and the limit.
     """
+    check_depth(data, settings.max_nesting_depth)
     scene = _validate_scene(data, repo)
     check_scene_limits(scene, settings)
     return Submission(kind="simulation", request=scene.model_dump_json(), cache_key=scene_sha256(scene),
@@ -179,6 +217,7 @@ def validate_calibration(spec: dict, data: str, settings: Settings, repo: Spectr
     # an optional module (calibration_unavailable): imported when a calibration is submitted
     from simulator.calibration import LabDataError, SpecError, load_spec, parse_lab_data
 
+    check_depth(spec, settings.max_nesting_depth, "spec")
     raw = dict(spec)
     if isinstance(raw.get("scene"), dict):
         raw["scene"] = _resolve(raw["scene"], repo, "spec.scene")

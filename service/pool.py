@@ -65,7 +65,8 @@ class WorkerPool:
 
     def _spawn(self, index: int) -> None:
         p = self.ctx.Process(target=worker_main, name=f"fluorosim-worker-{index}", daemon=True,
-                             args=(index, self.settings.model_dump_json(), self.ready_queue, self.wake, os.getpid()))
+                             args=(index, self.settings.model_dump_json(exclude={"admin_key"}), self.ready_queue,
+                                   self.wake, os.getpid()))
         p.start()
         self.procs[index] = p
         self.warm.pop(index, None)

@@ -10,13 +10,19 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from simulator.result import SimulationResult
 from spectra_db.schemas import SpectrumPublic
 
 JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 JobKind = Literal["simulation", "calibration"]
+
+
+def _not_dots(name: str) -> str:
+    if set(name.strip()) <= {"."}:
+        raise ValueError("must be a file name, not '.' or '..'")
+    return name
 
 
 class _In(BaseModel):
@@ -72,8 +78,10 @@ class SpectrumFile(_In):
     content: Annotated[str, Field(min_length=1, description="The file's text: two-column CSV (a header, `#` "
                                                             "comments), FPbase's multi-column CSV, or JSON.")]
     format: Literal["csv", "json"] = "csv"
-    filename: Annotated[str, Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9_.\- ]+$")] | None = None
-    """Name recorded as the spectrum's source file and used in error messages (default excitation.csv etc.)."""
+    filename: Annotated[str, Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9_.\- ]+$"),
+                        AfterValidator(_not_dots)] | None = None
+    """Name recorded as the spectrum's source file and used in error messages (default excitation.csv etc.);
+    ``.`` and ``..`` (a folder, not a file name) are refused."""
 
 
 class DyeCreate(_In):
@@ -95,6 +103,9 @@ class DyeCreate(_In):
     emission_column: Annotated[str, Field(min_length=1, max_length=200)] | None = None
     clip_negative: bool = False
     new_version: bool = False
+    replace_shipped: bool = False
+    """A new version of a *shipped* id needs this too (and an admin key); scenes naming the id keep using the
+    shipped version unless they give ``dye_version``."""
 
 
 class Resampling(BaseModel):
@@ -156,6 +167,16 @@ class JobPublic(BaseModel):
     """How many times the job was started (more than 1 after a restart of the service)."""
     photons: int | None
     links: JobLinks
+
+
+class StreamTokenPublic(BaseModel):
+    """``POST /jobs/{id}/stream-token``: opens that job's event stream for 5 minutes, without the key."""
+
+    token: str
+    expires_at: int
+    """Unix seconds."""
+    url: str
+    """The event stream's path with the token."""
 
 
 class JobPage(BaseModel):

@@ -9,9 +9,9 @@ one.
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from spectra_db.engine import default_url
@@ -69,6 +69,38 @@ class Settings(BaseSettings):
     cluster_retry_s : float
         While the Dask scheduler does not answer, each worker retries this often (and ``GET /ready`` says why it is
         not ready) instead of failing.
+    auth : {"auto", "required"}
+        ``required``: every request but the open ones (``public_read``) needs an API key. ``auto`` (the default):
+        required as soon as a key exists in the database; ``fluorosim serve`` on an address other than loopback
+        makes it ``required``.
+    public_read : bool
+        ``/health``, ``/ready``, the OpenAPI docs and GET of the spectra database answer without a key (False:
+        they need a ``read`` key too, where authentication is on).
+    admin_key : str, optional
+        An admin key stored (as its hash, under the name ``admin``) at start if not stored yet: how a container
+        gets its first key (``FLUOROSIM_ADMIN_KEY``; at least 32 characters).
+    allowed_hosts : str
+        Comma-separated names the ``Host`` header may carry (Starlette's TrustedHostMiddleware; ``*`` allows
+        any): a DNS-rebinding page cannot reach a service on loopback.
+    cors_origins : str
+        Comma-separated origins allowed cross-site requests (CORS); empty (the default): none.
+    key_max_active_jobs : int
+        Default of a key's queued plus running jobs (``fluorosim keys create --max-active-jobs``).
+    key_photons_per_day : int
+        Default of a key's photons per 24 hours (what its jobs ran, or will run when fixed-size).
+    key_max_stored_bytes : int
+        Default of a key's stored bytes (requests and results of its jobs).
+    max_result_bytes : int
+        Largest estimated result of one simulation (detector bins and camera pixels), refused before it runs.
+    retention_days : float
+        Jobs finished longer ago are deleted with their results (0: kept for ever); request bodies of cancelled
+        jobs are dropped at once.
+    max_streams : int
+        Most open event streams; ``max_streams_per_key`` per key.
+    artefact_cache_bytes : int
+        Bytes of rendered CSV and PNG kept in memory.
+    max_nesting_depth : int
+        Deepest nesting of JSON arrays and objects in a request body.
     """
 
     model_config = SettingsConfigDict(env_prefix="FLUOROSIM_", extra="ignore")
@@ -92,8 +124,30 @@ class Settings(BaseSettings):
     max_resample_points: Annotated[int, Field(ge=2)] = 100_000
     dask_scheduler: str | None = None
     cluster_retry_s: Annotated[float, Field(gt=0, le=3600)] = 5.0
+    auth: Literal["auto", "required"] = "auto"
+    public_read: bool = True
+    admin_key: Annotated[SecretStr, Field(min_length=32)] | None = None
+    allowed_hosts: str = "localhost,127.0.0.1"
+    cors_origins: str = ""
+    key_max_active_jobs: Annotated[int, Field(ge=1)] = 10
+    key_photons_per_day: Annotated[int, Field(ge=1)] = 10_000_000_000
+    key_max_stored_bytes: Annotated[int, Field(ge=1)] = 512 * 2**20
+    max_result_bytes: Annotated[int, Field(ge=1024)] = 16 * 2**20
+    retention_days: Annotated[float, Field(ge=0)] = 30.0
+    max_streams: Annotated[int, Field(ge=1)] = 100
+    max_streams_per_key: Annotated[int, Field(ge=1)] = 10
+    artefact_cache_bytes: Annotated[int, Field(ge=0)] = 64 * 2**20
+    max_nesting_depth: Annotated[int, Field(ge=8, le=500)] = 64
 
-    @field_validator("max_photons", "max_calibration_photons", mode="before")
+    def host_list(self) -> list[str]:
+        """``allowed_hosts`` as a list."""
+        return [h.strip() for h in self.allowed_hosts.split(",") if h.strip()]
+
+    def origin_list(self) -> list[str]:
+        """``cors_origins`` as a list."""
+        return [h.strip() for h in self.cors_origins.split(",") if h.strip()]
+
+    @field_validator("max_photons", "max_calibration_photons", "key_photons_per_day", mode="before")
     @classmethod
     def _allow_float_notation(cls, v):
         """Accept ``1e8`` from the environment."""

@@ -8,7 +8,8 @@ and the pool) and the typed dependencies (:mod:`service.deps`, which hand the st
 from __future__ import annotations
 
 import asyncio
-from collections import OrderedDict
+import secrets
+from collections import Counter, OrderedDict
 from collections.abc import Hashable
 from threading import Lock
 from typing import Generic, TypeVar
@@ -17,18 +18,24 @@ from sqlalchemy import Engine
 
 from spectra_db import SpectraRepository
 
+from .keys import KeyStore
 from .pool import WorkerPool
+from .render import Renderer
 from .settings import Settings
 from .store import JobStore
+from .streams import JobWatcher
 
 V = TypeVar("V")
 
 
 class LRU(Generic[V]):
-    """A small thread-safe least-recently-used cache (bytes of immutable responses)."""
+    """A small thread-safe least-recently-used cache of immutable responses, bounded in entries and, for bytes
+    values, in their total size (``max_bytes``; a value larger than that is not kept)."""
 
-    def __init__(self, size: int):
+    def __init__(self, size: int, max_bytes: int | None = None):
         self.size = size
+        self.max_bytes = max_bytes
+        self.bytes = 0
         self.data: OrderedDict[Hashable, V] = OrderedDict()
         self.lock = Lock()
 
@@ -40,13 +47,28 @@ class LRU(Generic[V]):
                 self.data.move_to_end(key)
             return v
 
+    def drop(self, key: Hashable) -> None:
+        """Forget ``key``."""
+        with self.lock:
+            old = self.data.pop(key, None)
+            if isinstance(old, (bytes, bytearray)):
+                self.bytes -= len(old)
+
     def put(self, key: Hashable, value: V) -> None:
         """Store ``value``, dropping the least recently used entries beyond the size."""
+        n = len(value) if isinstance(value, (bytes, bytearray)) else 0
         with self.lock:
+            if self.max_bytes is not None and n > self.max_bytes:
+                return
+            old = self.data.pop(key, None)
+            if isinstance(old, (bytes, bytearray)):
+                self.bytes -= len(old)
             self.data[key] = value
-            self.data.move_to_end(key)
-            while len(self.data) > self.size:
-                self.data.popitem(last=False)
+            self.bytes += n
+            while len(self.data) > self.size or (self.max_bytes is not None and self.bytes > self.max_bytes):
+                _, dropped = self.data.popitem(last=False)
+                if isinstance(dropped, (bytes, bytearray)):
+                    self.bytes -= len(dropped)
 
 
 class ServiceState:
@@ -65,8 +87,20 @@ class ServiceState:
         self.spectra_cache: LRU[bytes] = LRU(512)
         self.latest_versions: dict[str, tuple[int, float]] = {}
         """Newest version of a record id, and when it was looked up (``service.routes.dyes.LATEST_TTL_S``)."""
-        self.plot_cache: LRU[bytes] = LRU(64)
+        self.plot_cache: LRU[bytes] = LRU(64, settings.artefact_cache_bytes)
+        """Rendered CSV and PNG of results, bounded in bytes (``FLUOROSIM_ARTEFACT_CACHE_BYTES``)."""
         self.tasks: list[asyncio.Task] = []
+        self.keys: KeyStore | None = None
+        self.auth_checked: tuple[bool, float] | None = None
+        """Whether authentication is on, and when that was looked up (:func:`service.auth.auth_on`)."""
+        self.stream_secret = secrets.token_bytes(32)
+        """Signs event-stream tokens (:func:`service.auth.stream_token`); new at every start."""
+        self.renderer = Renderer(settings.worker_nice, settings.retry_after_s)
+        """CSV, PNG and imports, in a process of their own (:mod:`service.render`)."""
+        self.watcher: JobWatcher | None = None
+        """Change notifications of the jobs that event streams follow (created with the first stream)."""
+        self.streams: Counter[str] = Counter()
+        """Open event streams by key id ("" for callers without one)."""
 
     @property
     def ready(self) -> bool:

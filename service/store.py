@@ -11,13 +11,13 @@ from __future__ import annotations
 import builtins
 import uuid
 from dataclasses import dataclass
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from typing import Any, cast, overload
 
-from sqlalchemy import ColumnElement, CursorResult, Engine, Executable, delete, func, select, update
+from sqlalchemy import ColumnElement, CursorResult, Engine, Executable, and_, delete, func, not_, select, update
 from sqlalchemy.orm import Session
 
-from .models import FINISHED, Job, JobResult, utcnow
+from .models import FINISHED, AuditEntry, Job, JobResult, ServiceLock, utcnow
 
 
 class JobNotFound(LookupError):
@@ -26,6 +26,29 @@ class JobNotFound(LookupError):
 
 class JobStateError(Exception):
     """The job is not in a state that allows the request (e.g. its result while it runs)."""
+
+
+class Refused(Exception):
+    """An admission refused: the queue is full or a quota of the key is spent (``field``: which limit)."""
+
+    def __init__(self, message: str, field: str, status: int):
+        super().__init__(message)
+        self.field = field
+        self.status = status
+
+
+@dataclass(frozen=True)
+class Quota:
+    """The limits of one key at admission."""
+
+    owner: str
+    max_active_jobs: int
+    photons_per_day: int
+    max_stored_bytes: int
+
+
+ANY_OWNER = "*"
+"""``owner`` of :meth:`JobStore.list` and :meth:`JobStore.find_same` that matches every job (admin keys)."""
 
 
 @overload
@@ -57,6 +80,7 @@ class JobRow:
     attempts: int
     photons: int | None
     cache_key: str | None
+    owner: str | None
     created_at: datetime
     started_at: datetime | None
     finished_at: datetime | None
@@ -67,7 +91,7 @@ class JobRow:
         """From an ORM row."""
         return cls(id=j.id, kind=j.kind, status=j.status, progress=float(j.progress), stage=j.stage, error=j.error,
                    cancel_requested=bool(j.cancel_requested), attempts=int(j.attempts), photons=j.photons,
-                   cache_key=j.cache_key, created_at=_utc(j.created_at), started_at=_utc(j.started_at),
+                   cache_key=j.cache_key, owner=j.owner, created_at=_utc(j.created_at), started_at=_utc(j.started_at),
                    finished_at=_utc(j.finished_at), updated_at=_utc(j.updated_at))
 
     @property
@@ -94,22 +118,93 @@ class JobStore:
 
     # ------------------------------------------------------------------ the HTTP side
     def create(self, kind: str, request: str, *, cache_key: str | None, code_version: str,
-               photons: int | None = None) -> JobRow:
-        """Store a new queued job."""
+               photons: int | None = None, owner: str | None = None) -> JobRow:
+        """Store a new queued job (no admission checks: :meth:`admit` is what the service uses)."""
         now = utcnow()
         job = Job(id=uuid.uuid4().hex, kind=kind, status="queued", cache_key=cache_key, code_version=code_version,
                   request=request, photons=photons, progress=0.0, cancel_requested=False, attempts=0,
-                  created_at=now, updated_at=now)
+                  created_at=now, updated_at=now, owner=owner)
         with Session(self.engine) as s, s.begin():
             s.add(job)
             s.flush()
             return JobRow.of(job)
 
-    def find_same(self, kind: str, cache_key: str, code_version: str) -> JobRow | None:
-        """A job of the same input and code version that succeeded (preferred) or is still queued or running."""
+    def admit(self, kind: str, request: str, *, cache_key: str | None, code_version: str, photons: int | None,
+              owner: str | None, max_queue: int, quota: Quota | None = None, audit_name: str | None = None
+              ) -> JobRow:
+        """Check the queue limit and the key's quotas and store the job, in one transaction that first takes the
+        admission lock (an UPDATE of its row in ``service_locks``: SQLite's write lock, PostgreSQL's row lock), so
+        concurrent submissions, from any number of threads or processes, never exceed a limit.
+
+        Raises
+        ------
+        Refused
+            The queue is full (429) or a quota is spent (429; 413 for a job that alone exceeds one).
+        """
+        now = utcnow()
+        with Session(self.engine) as s, s.begin():
+            _cursor(s, update(ServiceLock).where(ServiceLock.name == "admission").values(n=ServiceLock.n + 1))
+            waiting = int(s.scalar(select(func.count()).select_from(Job).where(Job.status == "queued")) or 0)
+            if waiting >= max_queue:
+                raise Refused(f"the queue is full: {waiting} jobs are waiting (at most {max_queue}, "
+                              "FLUOROSIM_MAX_QUEUE); try again later", "queue", 429)
+            if quota is not None:
+                self._check_quota(s, quota, photons, len(request), now)
+            job = Job(id=uuid.uuid4().hex, kind=kind, status="queued", cache_key=cache_key,
+                      code_version=code_version, request=request, photons=photons, progress=0.0,
+                      cancel_requested=False, attempts=0, created_at=now, updated_at=now, owner=owner)
+            s.add(job)
+            s.add(AuditEntry(at=now, key_name=audit_name, action=f"{kind}.submit", target=job.id,
+                             detail=f"photons={photons}"))
+            s.flush()
+            return JobRow.of(job)
+
+    def usage(self, owner: str, since: datetime | None = None, session: Session | None = None) -> dict[str, int]:
+        """What a key uses: ``active`` jobs (queued or running), ``photons`` of its jobs of the last 24 hours
+        (those it ran, or will run; jobs cancelled before they started count nothing), ``stored_bytes``."""
+        since = since or utcnow() - timedelta(days=1)
+        s = session or Session(self.engine)
+        try:
+            active = s.scalar(select(func.count()).select_from(Job).where(
+                Job.owner == owner, Job.status.in_(("queued", "running"))))
+            charged = func.coalesce(Job.photons_done, Job.photons, 0)
+            photons = s.scalar(select(func.coalesce(func.sum(charged), 0)).where(
+                Job.owner == owner, Job.created_at >= since,
+                not_(and_(Job.status == "cancelled", Job.started_at.is_(None)))))
+            req = s.scalar(select(func.coalesce(func.sum(func.length(Job.request)), 0)).where(Job.owner == owner))
+            res = s.scalar(select(func.coalesce(func.sum(func.length(JobResult.body)), 0))
+                           .join(Job, Job.id == JobResult.job_id).where(Job.owner == owner))
+            return {"active": int(active or 0), "photons": int(photons or 0),
+                    "stored_bytes": int(req or 0) + int(res or 0)}
+        finally:
+            if session is None:
+                s.close()
+
+    def _check_quota(self, s: Session, q: Quota, photons: int | None, request_bytes: int, now: datetime) -> None:
+        if photons is not None and photons > q.photons_per_day:
+            raise Refused(f"the job's {photons:,} photons alone exceed this key's quota of {q.photons_per_day:,} "
+                          "photons per day", "photons", 413)
+        u = self.usage(q.owner, now - timedelta(days=1), s)
+        if u["active"] >= q.max_active_jobs:
+            raise Refused(f"this key has {u['active']} jobs queued or running, its quota is {q.max_active_jobs} "
+                          "(max_active_jobs); wait for one to finish or cancel one", "max_active_jobs", 429)
+        if photons is not None and u["photons"] + photons > q.photons_per_day:
+            raise Refused(f"this key's jobs of the last 24 hours ran or will run {u['photons']:,} photons; "
+                          f"{photons:,} more would exceed its quota of {q.photons_per_day:,} photons per day",
+                          "photons_per_day", 429)
+        if u["stored_bytes"] + request_bytes > q.max_stored_bytes:
+            raise Refused(f"this key stores {u['stored_bytes']:,} bytes of requests and results; its quota is "
+                          f"{q.max_stored_bytes:,} bytes (max_stored_bytes): delete old jobs (DELETE /jobs/ID)",
+                          "max_stored_bytes", 429)
+
+    def find_same(self, kind: str, cache_key: str, code_version: str, owner: str | None = ANY_OWNER
+                  ) -> JobRow | None:
+        """A job of the same input and code version that succeeded (preferred) or is still queued or running,
+        submitted by ``owner`` (the cache never hands one key's job to another)."""
         with Session(self.engine) as s:
             rows = s.scalars(select(Job).where(Job.cache_key == cache_key)).all()  # indexed; a few rows at most
-        rows = sorted((r for r in rows if r.kind == kind and r.code_version == code_version),
+        rows = sorted((r for r in rows if r.kind == kind and r.code_version == code_version
+                       and (owner == ANY_OWNER or r.owner == owner)),
                       key=lambda r: _utc(r.created_at), reverse=True)
         done = next((r for r in rows if r.status == "succeeded"), None)
         if done is not None:
@@ -125,6 +220,11 @@ class JobStore:
                 raise JobNotFound(f"no job with id '{job_id}'")
             return JobRow.of(job)
 
+    def get_many(self, ids: builtins.list[str]) -> dict[str, JobRow]:
+        """The jobs of ``ids`` that exist, in one query."""
+        with Session(self.engine) as s:
+            return {j.id: JobRow.of(j) for j in s.scalars(select(Job).where(Job.id.in_(ids)))}
+
     def request(self, job_id: str) -> str:
         """The stored (validated) input of a job."""
         with Session(self.engine) as s:
@@ -134,9 +234,12 @@ class JobStore:
             return req
 
     def list(self, *, status: list[str] | None = None, kind: str | None = None, limit: int = 20,
-             offset: int = 0) -> tuple[builtins.list[JobRow], int]:
-        """A page of jobs, newest first, and the number of jobs matching the filters."""
+             offset: int = 0, owner: str | None = ANY_OWNER) -> tuple[builtins.list[JobRow], int]:
+        """A page of jobs (of ``owner``: every job by default), newest first, and the number matching the
+        filters."""
         conds: builtins.list[ColumnElement[bool]] = []
+        if owner != ANY_OWNER:
+            conds.append(Job.owner.is_(None) if owner is None else Job.owner == owner)
         if status:
             conds.append(Job.status.in_(status))
         if kind:
@@ -165,7 +268,7 @@ class JobStore:
         with Session(self.engine) as s, s.begin():
             s.execute(update(Job).where(Job.id == job_id, Job.status == "queued")
                       .values(status="cancelled", finished_at=now, updated_at=now, cancel_requested=True,
-                              error="cancelled before it started"))
+                              error="cancelled before it started", request=""))  # its body is not kept
             s.execute(update(Job).where(Job.id == job_id, Job.status == "running")
                       .values(cancel_requested=True, updated_at=now))
             job = s.get(Job, job_id)
@@ -174,6 +277,36 @@ class JobStore:
             if job.status in ("succeeded", "failed"):
                 raise JobStateError(f"job '{job_id}' has already {job.status}; there is nothing to cancel")
             return JobRow.of(job)
+
+    def delete(self, job_id: str) -> None:
+        """Delete a finished or queued job and its result.
+
+        Raises
+        ------
+        JobNotFound
+        JobStateError
+            The job is running (cancel it first).
+        """
+        with Session(self.engine) as s, s.begin():
+            job = s.get(Job, job_id)
+            if job is None:
+                raise JobNotFound(f"no job with id '{job_id}'")
+            if job.status == "running":
+                raise JobStateError(f"job '{job_id}' is running: cancel it first (POST /jobs/{job_id}/cancel)")
+            s.execute(delete(JobResult).where(JobResult.job_id == job_id))
+            n = _cursor(s, delete(Job).where(Job.id == job_id, Job.status != "running")).rowcount
+            if n != 1:
+                raise JobStateError(f"job '{job_id}' started meanwhile: cancel it first")
+
+    def purge(self, finished_before: datetime) -> int:
+        """Retention: delete jobs finished before ``finished_before`` with their results, and drop the request
+        bodies of cancelled jobs; returns how many jobs were deleted."""
+        with Session(self.engine) as s, s.begin():
+            old = select(Job.id).where(Job.status.in_(FINISHED), Job.finished_at < finished_before)
+            s.execute(delete(JobResult).where(JobResult.job_id.in_(old)))
+            n = _cursor(s, delete(Job).where(Job.status.in_(FINISHED), Job.finished_at < finished_before)).rowcount
+            s.execute(update(Job).where(Job.status == "cancelled", Job.request != "").values(request=""))
+            return n
 
     def result(self, job_id: str) -> str:
         """The stored result JSON of a succeeded job.
@@ -229,11 +362,15 @@ class JobStore:
             return bool(s.scalar(select(Job.cancel_requested).where(Job.id == job_id)))
 
     def finish(self, job_id: str, worker: str, status: str, *, result: str | None = None,
-               error: str | None = None) -> bool:
+               error: str | None = None, photons_done: int | None = None) -> bool:
         """Mark a job running on ``worker`` finished (with its result, in the same transaction); False when the
-        job is no longer this worker's."""
+        job is no longer this worker's. A cancelled job's request body is dropped (retention)."""
         now = utcnow()
-        values = dict(status=status, finished_at=now, updated_at=now, error=error)
+        values: dict[str, Any] = dict(status=status, finished_at=now, updated_at=now, error=error)
+        if photons_done is not None:
+            values["photons_done"] = photons_done
+        if status == "cancelled":
+            values["request"] = ""
         if status == "succeeded":
             values["progress"] = 1.0
         with Session(self.engine) as s, s.begin():

@@ -18,6 +18,7 @@ threads or locks inherited from the HTTP process). A worker
 from __future__ import annotations
 
 import ctypes
+import json
 import logging
 import os
 import signal
@@ -27,6 +28,7 @@ import time
 import traceback
 from multiprocessing.queues import Queue
 from multiprocessing.synchronize import Event
+from typing import Any
 
 import numba
 from sqlalchemy.exc import OperationalError
@@ -126,7 +128,7 @@ class Reporter:
             raise JobCancelled("cancelled on request")
 
 
-def _finish(store: JobStore, job_id: str, worker: str, status: str, attempts: int = 5, **kw: str | None) -> bool:
+def _finish(store: JobStore, job_id: str, worker: str, status: str, attempts: int = 5, **kw: Any) -> bool:
     """``store.finish`` that rides out a database briefly locked or unreachable (a result is not given up for it)."""
     for i in range(attempts):
         try:
@@ -160,8 +162,20 @@ def run_one(store: JobStore, claimed: Claimed, worker: str, parent_pid: int, set
         log.warning("job %s failed:\n%s", claimed.id, traceback.format_exc())
         _finish(store, claimed.id, worker, "failed", error=f"{type(exc).__name__}: {exc}")
         return "failed"
-    ok = _finish(store, claimed.id, worker, "succeeded", result=result)
+    ok = _finish(store, claimed.id, worker, "succeeded", result=result, photons_done=_photons_run(claimed.kind, result))
     return "succeeded" if ok else "dropped"
+
+
+def _photons_run(kind: str, result: str) -> int | None:
+    """The photons a simulation ran (its provenance), charged to its key's daily quota; None otherwise (the
+    photons estimated at submission are charged)."""
+    if kind != "simulation":
+        return None
+    try:
+        n = json.loads(result).get("provenance", {}).get("photons")
+    except (ValueError, AttributeError):
+        return None
+    return int(n) if isinstance(n, int) else None
 
 
 def _connect_cluster(settings: Settings, index: int, ready_queue: Queue, parent_pid: int) -> object:

@@ -24,6 +24,7 @@ import typer
 from pydantic import ValidationError
 
 from .clitools import err, fail, format_validation_error, open_runner
+from .jsonlimits import depth_problem
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="fluorosim: spectral Monte Carlo of "
                   "fluorescent, scattering media in slabs and cuvettes.")
@@ -38,8 +39,12 @@ def _read_scene(path: Path):
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         fail(f"{path}: not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}")
+    except RecursionError:
+        fail(f"{path}: not valid JSON: nested too deeply")
     if not isinstance(data, dict):
         fail(f"{path}: a scene must be a JSON object")
+    if (why := depth_problem(data)) is not None:  # before resolve's deepcopy and the validators recurse
+        fail(f"{path}: {why}")
     return Scene, data
 
 
@@ -82,8 +87,10 @@ def _register_subcommands() -> None:
 
     app.add_typer(dyes_app, name="dyes")
     from service.cli import serve
+    from service.keys_cli import app as keys_app
 
     app.command("serve")(serve)
+    app.add_typer(keys_app, name="keys")
 
     from .calibration.cli import calibrate
 

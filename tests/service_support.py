@@ -48,7 +48,8 @@ def make_settings(tmp: Path, **overrides) -> Settings:
     tests do not measure latency, and a niced worker next to another pytest process would crawl)."""
     values = dict(database_url=f"sqlite:///{tmp / 'service.db'}", workers=0, warmup=False, max_photons=MAX_PHOTONS,
                   max_calibration_photons=10**8, max_queue=1000, max_body_bytes=200_000,
-                  poll_interval_s=0.05, cancel_grace_s=10.0, worker_nice=0)
+                  poll_interval_s=0.05, cancel_grace_s=10.0, worker_nice=0,
+                  allowed_hosts="testserver,localhost,127.0.0.1")
     values.update(overrides)
     return Settings(**values)
 

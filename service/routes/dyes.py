@@ -17,13 +17,16 @@ from typing import Annotated, Any, Literal, get_args
 
 import numpy as np
 from fastapi import APIRouter, Header, Query, Response
+from sqlalchemy.orm import Session
 
 from spectra_db import RecordExists, RecordNotFound, SpectraError, SpectraRepository, SpectrumNotFound, resample
 from spectra_db.schemas import KINDS, ROLES, RecordPublic, SpectrumPublic
 
+from ..auth import Admin, Forbidden, PublicRead
 from ..deps import RepoDep, SettingsDep, StateDep
 from ..errors import Conflict, InputError, NotFound, summary
-from ..imports import build_record
+from ..models import RecordOwner, utcnow
+from ..records import is_shipped
 from ..schemas import DyeCreate, DyeSpectraPublic, ErrorPublic, Resampling
 from ..state import ServiceState
 
@@ -51,6 +54,7 @@ def _in(x: float | None, lo: float | None, hi: float | None) -> bool:
 @router.get("/dyes", response_model=list[RecordPublic], responses=ERRORS)
 def list_dyes(
     repo: RepoDep,
+    _caller: PublicRead,
     kind: Kind | None = None,
     excitation_from_nm: Nm | None = None,
     excitation_to_nm: Nm | None = None,
@@ -90,7 +94,8 @@ def _get(repo: SpectraRepository, record_id: str, version: int | None) -> Record
 
 
 @router.get("/dyes/{record_id}", response_model=RecordPublic, responses=ERRORS)
-def get_dye(record_id: str, repo: RepoDep, version: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None):
+def get_dye(record_id: str, repo: RepoDep, _caller: PublicRead,
+            version: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None):
     """One record: the newest version unless ``version`` is given."""
     return _get(repo, record_id, version)
 
@@ -192,6 +197,7 @@ async def get_spectra(
     repo: RepoDep,
     state: StateDep,
     settings: SettingsDep,
+    _caller: PublicRead,
     version: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None,
     role: Role | None = None,
     variant: Annotated[str | None, Query(min_length=1, max_length=100)] = None,
@@ -225,21 +231,46 @@ async def get_spectra(
 
 
 @router.post("/dyes", status_code=201, response_model=RecordPublic,
-             responses={409: {"model": ErrorPublic, "description": "The id exists and `new_version` is false."},
+             responses={401: {"model": ErrorPublic, "description": "No valid API key."},
+                        403: {"model": ErrorPublic, "description": "Not an admin key, or a shipped id without "
+                                                                   "`replace_shipped`."},
+                        409: {"model": ErrorPublic, "description": "The id exists and `new_version` is false."},
                         413: {"model": ErrorPublic, "description": "The body is over the size limit."},
                         422: {"model": ErrorPublic, "description": "Invalid record or spectrum file: the field, row "
                                                                    "and rule (the rules of `fluorosim dyes import`)."},
                         503: ERRORS[503]})
-def import_dye(body: DyeCreate, repo: RepoDep, state: StateDep, response: Response):
+async def import_dye(body: DyeCreate, repo: RepoDep, state: StateDep, response: Response, caller: Admin):
     """Import a fluorophore from its excitation and emission spectra, with the validation of
-    ``fluorosim dyes import`` (one transaction; an existing id needs ``new_version``; old versions never change)."""
-    create = build_record(body)
-    try:
-        rec = repo.add(create, new_version=body.new_version)
-    except RecordExists as exc:
-        raise Conflict(str(exc), [{"field": "id", "message": str(exc)}]) from None
-    except SpectraError as exc:
-        raise Conflict(str(exc)) from None
+    ``fluorosim dyes import`` (one transaction; an existing id needs ``new_version``; old versions never change).
+    Needs an admin key. A new version of a shipped id also needs ``replace_shipped``, and scenes naming that id
+    keep the shipped version unless they give ``dye_version``. The files are read in the render process
+    (:mod:`service.render`), off the HTTP process."""
+    if body.new_version and await asyncio.to_thread(is_shipped, repo, body.id):
+        if not body.replace_shipped:
+            msg = (f"'{body.id}' is a shipped record: a new version of it needs \"replace_shipped\": true (scenes "
+                   "naming it keep the shipped version unless they give dye_version); or import under another id")
+            raise Forbidden(msg, [{"field": "replace_shipped", "message": msg}])
+    create = await state.renderer.record(body)
+
+    def store():
+        try:
+            return repo.add(create, new_version=body.new_version)
+        except RecordExists as exc:
+            raise Conflict(str(exc), [{"field": "id", "message": str(exc)}]) from None
+        except SpectraError as exc:
+            raise Conflict(str(exc)) from None
+
+    rec = await asyncio.to_thread(store)
+    if state.keys is not None:
+        await asyncio.to_thread(record_owner, state, rec.id, rec.version, caller.audit_name)
     state.latest_versions.pop(rec.id, None)
     response.headers["Location"] = f"/dyes/{rec.id}?version={rec.version}"
     return rec
+
+
+def record_owner(state: ServiceState, record_id: str, version: int, key_name: str) -> None:
+    """Record who imported a record version, and audit it."""
+    assert state.engine is not None and state.keys is not None
+    with Session(state.engine) as s, s.begin():
+        s.add(RecordOwner(record_id=record_id, version=version, key_name=key_name, created_at=utcnow()))
+        state.keys.audit(key_name, "record.import", f"{record_id}@{version}", session=s)

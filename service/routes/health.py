@@ -5,6 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.responses import JSONResponse
 
+from ..auth import PublicRead
 from ..deps import StateDep
 from ..schemas import HealthPublic, ReadyPublic
 from ..version import __version__
@@ -13,7 +14,7 @@ router = APIRouter(tags=["health"])
 
 
 @router.get("/health", response_model=HealthPublic)
-def health() -> HealthPublic:
+def health(_caller: PublicRead) -> HealthPublic:
     """200 while the process runs."""
     return HealthPublic(status="ok", version=__version__)
 
@@ -23,7 +24,7 @@ def health() -> HealthPublic:
                                                                   "workers are warming up, or they cannot reach "
                                                                   "their Dask cluster yet (`problems`; "
                                                                   "`Retry-After`)."}})
-def ready(state: StateDep) -> ReadyPublic | JSONResponse:
+def ready(state: StateDep, _caller: PublicRead) -> ReadyPublic | JSONResponse:
     """200 once the database is migrated and every worker has compiled (or loaded) the kernels; 503 before."""
     pool = state.pool
     body = ReadyPublic(

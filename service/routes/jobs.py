@@ -12,7 +12,6 @@ from __future__ import annotations
 import asyncio
 import functools
 import json
-import time
 from collections.abc import AsyncIterator
 from typing import Annotated, Any, Literal
 from urllib.parse import urlencode
@@ -22,19 +21,35 @@ from fastapi.responses import StreamingResponse
 
 from simulator.api import package_version
 
+from ..auth import Caller, Reader, Submitter, Unauthorized, check_stream_token, require, stream_token
 from ..deps import JsonBody, RepoDep, SettingsDep, StateDep, StoreDep
 from ..errors import Busy, Conflict, NotFound, ServiceError
 from ..jobs import Submission, calibration_unavailable, validate_calibration, validate_simulation
-from ..plot import result_csv, result_png
-from ..schemas import CalibrationCreate, ErrorPublic, JobKind, JobLinks, JobPage, JobPublic, JobResultPublic, JobStatus
+from ..records import PinnedRepository
+from ..schemas import (
+    CalibrationCreate,
+    ErrorPublic,
+    JobKind,
+    JobLinks,
+    JobPage,
+    JobPublic,
+    JobResultPublic,
+    JobStatus,
+    StreamTokenPublic,
+)
 from ..state import ServiceState
-from ..store import JobNotFound, JobRow, JobStateError, JobStore
+from ..store import ANY_OWNER, JobNotFound, JobRow, JobStateError, JobStore, Quota, Refused
+from ..streams import JobWatcher
 
 router = APIRouter(tags=["jobs"])
 
 Responses = dict[int | str, dict[str, Any]]
 
-E404: Responses = {404: {"model": ErrorPublic, "description": "No job with that id."}}
+E404: Responses = {
+    404: {"model": ErrorPublic, "description": "No job with that id (or not the caller's: another key's job is "
+                                               "not disclosed)."},
+    401: {"model": ErrorPublic, "description": "No valid API key (`Authorization: Bearer KEY`)."},
+    403: {"model": ErrorPublic, "description": "The key lacks the scope."}}
 E422: Responses = {422: {"model": ErrorPublic, "description": "Invalid input: one item per problem, naming the field "
                                                             "and the limit."}}
 E503: Responses = {503: {"model": ErrorPublic, "description": "Starting: the database is not migrated yet "
@@ -42,8 +57,11 @@ E503: Responses = {503: {"model": ErrorPublic, "description": "Starting: the dat
 SUBMIT: Responses = {**E422, **E503,
           200: {"model": JobPublic, "description": "An identical input already succeeded: that job "
                                                    "(`\"cached\": true`)."},
-          413: {"model": ErrorPublic, "description": "The body is over the size limit."},
-          429: {"model": ErrorPublic, "description": "The queue is full (`Retry-After`)."}}
+          413: {"model": ErrorPublic, "description": "The body is over the size limit, or the job alone exceeds a "
+                                                     "quota of the key (named)."},
+          415: {"model": ErrorPublic, "description": "The body is not `application/json`."},
+          429: {"model": ErrorPublic, "description": "The queue is full (`Retry-After`), or a quota of the key is "
+                                                     "spent (named)."}}
 SCENE_BODY = {"requestBody": {"required": True, "description": "A scene (the JSON of `fluorosim simulate`).",
                               "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Scene"}}}}}
 
@@ -59,11 +77,30 @@ def public(row: JobRow, cached: bool = False) -> JobPublic:
                                     plot=f"{base}/plot.png", cancel=f"{base}/cancel"))
 
 
-def _row(store: JobStore, job_id: str) -> JobRow:
+def _row(store: JobStore, job_id: str, caller: Caller) -> JobRow:
+    """The job, if the caller may see it: its own, or any for an admin key; another key's is "not found", so
+    that its existence is not disclosed."""
     try:
-        return store.get(job_id)
+        row = store.get(job_id)
     except JobNotFound as exc:
         raise NotFound(str(exc)) from None
+    if not caller.admin and row.owner != caller.id:
+        raise NotFound(f"no job with id '{job_id}'")
+    return row
+
+
+def _owner_filter(caller: Caller) -> str | None:
+    return ANY_OWNER if caller.admin else caller.id
+
+
+def _quota(caller: Caller, state: ServiceState) -> Quota | None:
+    k = caller.key
+    if k is None:
+        return None
+    s = state.settings
+    return Quota(owner=k.id, max_active_jobs=k.max_active_jobs or s.key_max_active_jobs,
+                 photons_per_day=k.photons_per_day or s.key_photons_per_day,
+                 max_stored_bytes=k.max_stored_bytes or s.key_max_stored_bytes)
 
 
 @functools.cache
@@ -72,9 +109,9 @@ def code_version() -> str:
     return package_version()
 
 
-def _submit(sub: Submission, state: ServiceState, store: JobStore, response: Response) -> JobPublic:
+def _submit(sub: Submission, state: ServiceState, store: JobStore, response: Response, caller: Caller) -> JobPublic:
     version = code_version()
-    same = store.find_same(sub.kind, sub.cache_key, version)
+    same = store.find_same(sub.kind, sub.cache_key, version, owner=caller.id)  # the caller's own jobs only
     if same is not None:
         response.headers["Location"] = f"/jobs/{same.id}"
         if same.status == "succeeded":
@@ -82,11 +119,15 @@ def _submit(sub: Submission, state: ServiceState, store: JobStore, response: Res
             return public(same, cached=True)
         response.status_code = 202
         return public(same)
-    waiting = store.count_waiting()
-    if waiting >= state.settings.max_queue:
-        raise Busy(f"the queue is full: {waiting} jobs are waiting (at most {state.settings.max_queue}, "
-                   "FLUOROSIM_MAX_QUEUE); try again later", headers={"Retry-After": str(state.settings.retry_after_s)})
-    row = store.create(sub.kind, sub.request, cache_key=sub.cache_key, code_version=version, photons=sub.photons)
+    try:
+        row = store.admit(sub.kind, sub.request, cache_key=sub.cache_key, code_version=version, photons=sub.photons,
+                          owner=caller.id, max_queue=state.settings.max_queue, quota=_quota(caller, state),
+                          audit_name=caller.audit_name)
+    except Refused as exc:
+        items = [{"field": exc.field, "message": str(exc)}]
+        if exc.status == 429:
+            raise Busy(str(exc), items, headers={"Retry-After": str(state.settings.retry_after_s)}) from None
+        raise ServiceError(str(exc), items, status_code=exc.status) from None
     if state.pool is not None:
         state.pool.notify()
     response.headers["Location"] = f"/jobs/{row.id}"
@@ -96,36 +137,37 @@ def _submit(sub: Submission, state: ServiceState, store: JobStore, response: Res
 
 @router.post("/simulations", status_code=202, response_model=JobPublic, responses=SUBMIT, openapi_extra=SCENE_BODY)
 def submit_simulation(data: JsonBody, state: StateDep, store: StoreDep, repo: RepoDep, settings: SettingsDep,
-                      response: Response):
+                      response: Response, caller: Submitter):
     """Queue a simulation of a scene (202, ``Location: /jobs/{id}``). The scene is validated as
     ``fluorosim simulate`` validates it, plus this service's limits (photons, interactions per photon, result
-    size)."""
-    return _submit(validate_simulation(data, settings, repo), state, store, response)
+    size) and the key's quotas. A dye named without ``dye_version`` is the shipped version of a shipped id."""
+    return _submit(validate_simulation(data, settings, PinnedRepository(repo)), state, store, response, caller)
 
 
 @router.post("/calibrations", status_code=202, response_model=JobPublic,
              responses={**SUBMIT, 501: {"model": ErrorPublic, "description": "The calibration module is not "
                                                                              "installed on this service."}})
 def submit_calibration(body: CalibrationCreate, state: StateDep, store: StoreDep, repo: RepoDep,
-                       settings: SettingsDep, response: Response):
+                       settings: SettingsDep, response: Response, caller: Submitter):
     """Queue a calibration of a scene against lab data (202, ``Location: /jobs/{id}``); 501 where the
     calibration module (``simulator.calibration``) is not installed."""
     why = calibration_unavailable()
     if why is not None:
         raise ServiceError(why, status_code=501)
-    return _submit(validate_calibration(body.spec, body.data, settings, repo), state, store, response)
+    return _submit(validate_calibration(body.spec, body.data, settings, PinnedRepository(repo)), state, store,
+                   response, caller)
 
 
 @router.get("/jobs", response_model=JobPage, responses={**E422, **E503})
-def list_jobs(store: StoreDep, request: Request,
+def list_jobs(store: StoreDep, request: Request, caller: Reader,
               status: Annotated[list[JobStatus] | None, Query(description="Repeat for several.")] = None,
               kind: JobKind | None = None,
               limit: Annotated[int, Query(ge=1, le=100)] = 20,
               offset: Annotated[int, Query(ge=0, le=10**9)] = 0):
-    """Jobs, newest first, filtered by ``status`` (repeatable) and ``kind``; ``limit`` and ``offset`` page them
-    (``next`` is the next page's URL)."""
+    """The caller's jobs (an admin key's: every job), newest first, filtered by ``status`` (repeatable) and
+    ``kind``; ``limit`` and ``offset`` page them (``next`` is the next page's URL)."""
     rows, total = store.list(status=list(dict.fromkeys(status)) if status else None, kind=kind, limit=limit,
-                             offset=offset)
+                             offset=offset, owner=_owner_filter(caller))
     nxt = None
     if offset + len(rows) < total:
         params = [(k, v) for k, v in request.query_params.multi_items() if k not in ("limit", "offset")]
@@ -134,9 +176,19 @@ def list_jobs(store: StoreDep, request: Request,
 
 
 @router.get("/jobs/{job_id}", response_model=JobPublic, responses={**E404, **E503})
-def get_job(job_id: str, store: StoreDep):
+def get_job(job_id: str, store: StoreDep, caller: Reader):
     """A job's state and progress."""
-    return public(_row(store, job_id))
+    return public(_row(store, job_id, caller))
+
+
+@router.post("/jobs/{job_id}/stream-token", response_model=StreamTokenPublic, responses={**E404, **E503})
+def job_stream_token(job_id: str, store: StoreDep, state: StateDep, caller: Reader):
+    """A short-lived token (5 minutes) that opens this job's event stream without the key, for clients that
+    cannot send headers (a browser's ``EventSource``): ``GET /jobs/{id}/events?token=...``. It opens nothing
+    else and never carries the key."""
+    _row(store, job_id, caller)
+    token, exp = stream_token(state, job_id, caller)
+    return StreamTokenPublic(token=token, expires_at=exp, url=f"/jobs/{job_id}/events?{urlencode({'token': token})}")
 
 
 def _sse(event: str, n: int, data: str) -> str:
@@ -144,43 +196,78 @@ def _sse(event: str, n: int, data: str) -> str:
 
 
 @router.get("/jobs/{job_id}/events", responses={
-    **E404, **E503,
+    **E404, **E503, **E422,
+    429: {"model": ErrorPublic, "description": "Too many event streams open, for the key or in all "
+                                               "(`Retry-After`)."},
     200: {"content": {"text/event-stream": {"schema": {"type": "string"}}},
           "description": "Server-sent events: `progress` (data: the job, as `GET /jobs/{id}`) whenever its status, "
                          "progress or stage changes, then one `end` with the final job; the stream then closes."}})
-async def job_events(job_id: str, store: StoreDep, state: StateDep):
-    """Progress of a job as server-sent events, until it finishes."""
-    first = await asyncio.to_thread(_row, store, job_id)
-    poll = state.settings.poll_interval_s
+async def job_events(job_id: str, store: StoreDep, state: StateDep, request: Request,
+                     token: Annotated[str | None, Query(max_length=200, description="A token of "
+                                                        "`POST /jobs/{id}/stream-token`, instead of the key.")] = None):
+    """Progress of a job as server-sent events, until it finishes. Streams are bounded per key
+    (``FLUOROSIM_MAX_STREAMS_PER_KEY``) and in total (``FLUOROSIM_MAX_STREAMS``): 429 beyond. One poll of the
+    database serves every open stream (:class:`service.streams.JobWatcher`)."""
+    caller: Caller | None
+    if token is not None:
+        owner = check_stream_token(state, job_id, token)
+        if owner is None:
+            raise Unauthorized("the stream token is invalid or expired, or for another job")
+        caller = Caller(id=owner or None, name="(stream token)", scope="read")
+        try:
+            first = await asyncio.to_thread(store.get, job_id)
+        except JobNotFound as exc:
+            raise NotFound(str(exc)) from None
+        if first.owner != caller.id:
+            raise NotFound(f"no job with id '{job_id}'")
+    else:
+        caller = await require("read")(request)
+        first = await asyncio.to_thread(_row, store, job_id, caller)
+    who = caller.id or ""
+    s = state.settings
+    if sum(state.streams.values()) >= s.max_streams:
+        raise Busy(f"{s.max_streams} event streams are open, the most this service allows (FLUOROSIM_MAX_STREAMS); "
+                   "poll GET /jobs/{id} instead", headers={"Retry-After": str(s.retry_after_s)})
+    if state.streams[who] >= s.max_streams_per_key:
+        raise Busy(f"this key has {state.streams[who]} event streams open, at most {s.max_streams_per_key} "
+                   "(FLUOROSIM_MAX_STREAMS_PER_KEY)", headers={"Retry-After": str(s.retry_after_s)})
+    if state.watcher is None:
+        state.watcher = JobWatcher(store, s.poll_interval_s)
+    watcher: JobWatcher = state.watcher
+    state.streams[who] += 1
 
     async def stream() -> AsyncIterator[str]:
-        yield "retry: 2000\n\n"
-        row, last, n, sent_at = first, None, 0, time.monotonic()
-        while True:
-            key = (row.status, round(row.progress, 4), row.stage, row.cancel_requested)
-            if key != last:
-                n += 1
-                last = key
-                data = public(row).model_dump_json()
-                yield _sse("end" if row.finished else "progress", n, data)
-                sent_at = time.monotonic()
-            if row.finished or state.stopping:
-                return
-            if time.monotonic() - sent_at > 15:
-                yield ": keep-alive\n\n"
-                sent_at = time.monotonic()
-            await asyncio.sleep(poll)
-            try:
-                row = await asyncio.to_thread(store.get, job_id)
-            except JobNotFound:
-                return
+        sub = watcher.subscribe(job_id, first)
+        try:
+            yield "retry: 2000\n\n"
+            row, last, n = first, None, 0
+            while True:
+                key = (row.status, round(row.progress, 4), row.stage, row.cancel_requested)
+                if key != last:
+                    n += 1
+                    last = key
+                    yield _sse("end" if row.finished else "progress", n, public(row).model_dump_json())
+                if row.finished or state.stopping:
+                    return
+                changed = await sub.wait(15.0)
+                if not changed:
+                    yield ": keep-alive\n\n"
+                latest = watcher.latest(job_id)
+                if latest is None:  # deleted
+                    return
+                row = latest
+        finally:
+            watcher.unsubscribe(job_id, sub)
+            state.streams[who] -= 1
+            if state.streams[who] <= 0:
+                del state.streams[who]
 
     return StreamingResponse(stream(), media_type="text/event-stream",
                              headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
 
 
-def _result(store: JobStore, job_id: str) -> tuple[JobRow, str]:
-    row = _row(store, job_id)
+def _result(store: JobStore, job_id: str, caller: Caller) -> tuple[JobRow, str]:
+    row = _row(store, job_id, caller)
     try:
         return row, store.result(job_id)
     except JobStateError as exc:
@@ -195,16 +282,18 @@ def _result(store: JobStore, job_id: str) -> tuple[JobRow, str]:
                          "fluorescence_photons_per_nm,fluorescence_photons_per_nm_stderr."},
     409: {"model": ErrorPublic, "description": "The job has not succeeded (queued, running, failed, cancelled), or "
                                               "`format=csv` of a calibration."}})
-def job_result(job_id: str, store: StoreDep, state: StateDep, format: Literal["json", "csv"] = "json"):
-    """The result of a succeeded job (409 while it is unfinished, or when it failed or was cancelled)."""
-    row, body = _result(store, job_id)
+async def job_result(job_id: str, store: StoreDep, state: StateDep, caller: Reader,
+                     format: Literal["json", "csv"] = "json"):
+    """The result of a succeeded job (409 while it is unfinished, or when it failed or was cancelled). The CSV is
+    rendered in the render process (:mod:`service.render`), not in the HTTP process."""
+    row, body = await asyncio.to_thread(_result, store, job_id, caller)
     if format == "csv":
         if row.kind != "simulation":
             raise Conflict(f"job '{job_id}' is a {row.kind}: only simulation results have detector spectra as CSV")
         key = ("csv", job_id)
         data = state.plot_cache.get(key)
         if data is None:
-            data = result_csv(body)
+            data = await state.renderer.csv(body)
             state.plot_cache.put(key, data)
         return Response(data, media_type="text/csv",
                         headers={"Content-Disposition": f'attachment; filename="job-{job_id}.csv"'})
@@ -217,15 +306,15 @@ def job_result(job_id: str, store: StoreDep, state: StateDep, format: Literal["j
     200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}},
           "description": "The detector spectra with their standard errors."},
     409: {"model": ErrorPublic, "description": "The job has not succeeded, or it is a calibration."}})
-def job_plot(job_id: str, store: StoreDep, state: StateDep):
-    """A PNG of a simulation's detector spectra (409 while unfinished)."""
+async def job_plot(job_id: str, store: StoreDep, state: StateDep, caller: Reader):
+    """A PNG of a simulation's detector spectra (409 while unfinished), drawn in the render process."""
     key = ("png", job_id)
+    row, body = await asyncio.to_thread(_result, store, job_id, caller)  # the caller's, even when cached
+    if row.kind != "simulation":
+        raise Conflict(f"job '{job_id}' is a {row.kind}: only simulations have a plot")
     data = state.plot_cache.get(key)
     if data is None:
-        row, body = _result(store, job_id)
-        if row.kind != "simulation":
-            raise Conflict(f"job '{job_id}' is a {row.kind}: only simulations have a plot")
-        data = result_png(job_id, body)
+        data = await state.renderer.png(job_id, body)
         state.plot_cache.put(key, data)
     return Response(data, media_type="image/png")
 
@@ -234,14 +323,41 @@ def job_plot(job_id: str, store: StoreDep, state: StateDep):
     **E404, **E503,
     200: {"model": JobPublic, "description": "The job was queued and is now cancelled, or was cancelled already."},
     409: {"model": ErrorPublic, "description": "The job already succeeded or failed."}})
-def cancel_job(job_id: str, store: StoreDep, response: Response):
+def cancel_job(job_id: str, store: StoreDep, state: StateDep, response: Response, caller: Submitter):
     """Cancel a job: a queued one at once (200), a running one at its next batch boundary, within about a second
-    (202; follow ``/jobs/{id}`` or its events)."""
+    (202; follow ``/jobs/{id}`` or its events). Needs ``Content-Type: application/json`` (an empty body is
+    fine), like every POST."""
+    _row(store, job_id, caller)
     try:
         row = store.cancel(job_id)
     except JobNotFound as exc:
         raise NotFound(str(exc)) from None
     except JobStateError as exc:
         raise Conflict(str(exc)) from None
+    _audit(state, caller, "job.cancel", job_id)
     response.status_code = 200 if row.finished else 202
     return public(row)
+
+
+def _audit(state: ServiceState, caller: Caller, action: str, target: str, detail: str | None = None) -> None:
+    if state.keys is not None:
+        state.keys.audit(caller.audit_name, action, target, detail)
+
+
+@router.delete("/jobs/{job_id}", status_code=204, response_class=Response, responses={
+    **E404, **E503,
+    409: {"model": ErrorPublic, "description": "The job is running: cancel it first."}})
+def delete_job(job_id: str, store: StoreDep, state: StateDep, caller: Submitter):
+    """Delete a job and its result (204): a queued, finished or cancelled one; a running one is 409 (cancel it
+    first)."""
+    _row(store, job_id, caller)
+    try:
+        store.delete(job_id)
+    except JobNotFound as exc:
+        raise NotFound(str(exc)) from None
+    except JobStateError as exc:
+        raise Conflict(str(exc)) from None
+    state.plot_cache.drop(("csv", job_id))
+    state.plot_cache.drop(("png", job_id))
+    _audit(state, caller, "job.delete", job_id)
+    return Response(status_code=204)

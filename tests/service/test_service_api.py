@@ -319,7 +319,7 @@ def test_a_full_queue_is_429_with_retry_after(tmp_path):
         assert c.post("/simulations", json=scene(SMALL_SCENE, seed=1)).status_code == 202
         # cancelling one frees a place
         first = c.get("/jobs").json()["items"][-1]["id"]
-        assert c.post(f"/jobs/{first}/cancel").status_code == 200
+        assert c.post(f"/jobs/{first}/cancel", json={}).status_code == 200
         assert c.post("/simulations", json=scene(SMALL_SCENE, seed=3)).status_code == 202
 
 
@@ -327,7 +327,7 @@ def test_a_full_queue_is_429_with_retry_after(tmp_path):
 def test_jobs_list_filters_and_pagination(tmp_path):
     with started(make_settings(tmp_path)) as c:
         ids = [c.post("/simulations", json=scene(SMALL_SCENE, seed=s)).json()["id"] for s in range(5)]
-        c.post(f"/jobs/{ids[0]}/cancel")
+        c.post(f"/jobs/{ids[0]}/cancel", json={})
         page = c.get("/jobs", params={"limit": 2}).json()
         assert page["total"] == 5 and page["limit"] == 2 and page["offset"] == 0
         assert [j["id"] for j in page["items"]] == ids[::-1][:2]  # newest first
@@ -352,7 +352,7 @@ def test_jobs_list_filters_and_pagination(tmp_path):
 def test_unknown_job_ids_are_404_everywhere(client):
     for method, path in (("GET", "/jobs/nope"), ("GET", "/jobs/nope/result"), ("GET", "/jobs/nope/plot.png"),
                          ("GET", "/jobs/nope/events"), ("POST", "/jobs/nope/cancel")):
-        r = client.request(method, path)
+        r = client.request(method, path, json={} if method == "POST" else None)
         assert r.status_code == 404, path
         assert r.json()["detail"] == "no job with id 'nope'"
 
@@ -362,11 +362,11 @@ def test_result_and_plot_are_409_while_queued_and_after_a_cancellation(client):
     for path in ("result", "result?format=csv", "plot.png"):
         r = client.get(f"/jobs/{job['id']}/{path}")
         assert r.status_code == 409 and "is queued" in r.json()["detail"], path
-    r = client.post(f"/jobs/{job['id']}/cancel")
+    r = client.post(f"/jobs/{job['id']}/cancel", json={})
     assert r.status_code == 200
     assert r.json()["status"] == "cancelled" and r.json()["error"] == "cancelled before it started"
     assert r.json()["finished_at"] is not None
-    assert client.post(f"/jobs/{job['id']}/cancel").status_code == 200  # idempotent
+    assert client.post(f"/jobs/{job['id']}/cancel", json={}).status_code == 200  # idempotent
     r = client.get(f"/jobs/{job['id']}/result")
     assert r.status_code == 409 and "was cancelled" in r.json()["detail"]
     assert client.get(f"/jobs/{job['id']}/result", params={"format": "xml"}).status_code == 422
@@ -377,7 +377,7 @@ def test_result_and_plot_are_409_while_queued_and_after_a_cancellation(client):
 
 def test_events_of_a_finished_job_are_one_end_event(client):
     job = client.post("/simulations", json=scene(SMALL_SCENE, seed=303)).json()
-    client.post(f"/jobs/{job['id']}/cancel")
+    client.post(f"/jobs/{job['id']}/cancel", json={})
     r = client.get(f"/jobs/{job['id']}/events")
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/event-stream")
     events = [e for e in r.text.split("\n\n") if e.startswith("id:")]

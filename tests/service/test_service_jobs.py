@@ -112,7 +112,7 @@ def test_a_running_job_is_cancelled_within_a_few_seconds(client):
     job = client.post("/simulations", json=scene(LONG_SCENE, seed=21)).json()
     wait_for(lambda: client.get(f"/jobs/{job['id']}").json()["progress"] > 0, 60, what="progress")
     t0 = time.monotonic()
-    r = client.post(f"/jobs/{job['id']}/cancel")
+    r = client.post(f"/jobs/{job['id']}/cancel", json={})
     assert r.status_code == 202 and r.json()["status"] == "running" and r.json()["cancel_requested"] is True
     done = wait_job(client, job["id"], timeout=30)
     latency = time.monotonic() - t0

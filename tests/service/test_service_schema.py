@@ -2,7 +2,7 @@
 documented status code and content type, and a body that matches the documented schema.
 
 The service runs without workers (submitted jobs stay queued; the queue limit is small, so 429 is exercised)
-and with the test settings' photon cap. The number of examples is bounded so that the test takes well under a
+and with the test settings' photon cap, with authentication required: every request carries an admin key. The number of examples is bounded so that the test takes well under a
 minute.
 """
 
@@ -25,7 +25,11 @@ from schemathesis.specs.openapi.checks import (
 from service_support import make_settings, wait_for
 
 from service.app import create_app
+from service.keys import KeyStore
+from service.migrate import open_engine
 
+HEADERS: dict[str, str] = {}
+"""The admin key every generated request carries."""
 MAX_EXAMPLES = int(os.environ.get("FLUOROSIM_SCHEMA_EXAMPLES", "25"))
 """Examples per operation and mode (raise it to hunt for problems: FLUOROSIM_SCHEMA_EXAMPLES=500)."""
 
@@ -34,7 +38,11 @@ MAX_EXAMPLES = int(os.environ.get("FLUOROSIM_SCHEMA_EXAMPLES", "25"))
 def app(tmp_path_factory):
     from schemathesis.python import asgi
 
-    application = create_app(make_settings(tmp_path_factory.mktemp("service-schema"), max_queue=20))
+    settings = make_settings(tmp_path_factory.mktemp("service-schema"), max_queue=20, auth="required",
+                             key_max_active_jobs=1000)
+    _, key = KeyStore(open_engine(settings.database_url)).create("schema", "admin")
+    HEADERS["Authorization"] = f"Bearer {key}"
+    application = create_app(settings)
     with asgi.get_client(application) as client:  # starts the lifespan that schemathesis' calls share
         wait_for(lambda: client.get("/ready").status_code == 200, 60, what="/ready")
     return application
@@ -54,7 +62,8 @@ def operations(api_schema) -> list:
 OPERATIONS = ["GET /health", "GET /ready", "GET /dyes", "POST /dyes", "GET /dyes/{record_id}",
               "GET /dyes/{record_id}/spectra", "POST /simulations", "POST /calibrations", "GET /jobs",
               "GET /jobs/{job_id}", "GET /jobs/{job_id}/events", "GET /jobs/{job_id}/result",
-              "GET /jobs/{job_id}/plot.png", "POST /jobs/{job_id}/cancel"]
+              "GET /jobs/{job_id}/plot.png", "POST /jobs/{job_id}/cancel", "DELETE /jobs/{job_id}",
+              "POST /jobs/{job_id}/stream-token"]
 
 
 def test_every_operation_is_covered(api_schema):
@@ -83,7 +92,7 @@ def test_generated_requests_get_documented_answers_and_never_a_5xx(api_schema, n
     @given(case=op.as_strategy(generation_mode=mode))
     @settings(max_examples=MAX_EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck), database=None)
     def run(case):
-        case.call_and_validate(checks=checks)
+        case.call_and_validate(checks=checks, headers=HEADERS)
 
     try:
         run()
