@@ -6,7 +6,9 @@ Usage::
                          [--connections 8] [--url http://127.0.0.1:8000] [--json]
 
 Without ``--url`` it starts ``fluorosim serve`` itself (one worker, a temporary SQLite database, the queue limit
-raised so that submissions are not refused) and stops it at the end. Then:
+raised so that submissions are not refused, **authentication required**: ``FLUOROSIM_AUTH=required``, with a
+``read``, a ``submit`` and an ``admin`` key made by ``fluorosim keys create``; every request carries its key) and
+stops it at the end (with ``--url``, give ``--key``, an admin key). Then:
 
 1. a long simulation job is submitted and the bench waits until it is running (its worker keeps one core busy
    for the whole measurement: the target condition "while a simulation job runs"); the job is checked to be
@@ -14,7 +16,11 @@ raised so that submissions are not refused) and stops it at the end. Then:
 2. ``GET /dyes/{id}/spectra`` (default ``egfp``) at ``--rate`` requests/s, ``--requests`` requests;
 3. ``POST /simulations`` (a small scene, a new seed each time, so each is a new job) at ``--submit-rate``
    requests/s, ``--submissions`` requests;
-4. ``--cancels`` running jobs are cancelled, each timed from the request to the status ``cancelled``.
+4. ``GET /dyes/{id}/spectra`` again at ``--rate``, while a thread keeps the HTTP service busy with heavy
+   requests, one after the other: a ~6 MB fluorophore import (``POST /dyes``, a new id each time) and the CSV of
+   a large result (``GET /jobs/{id}/result?format=csv`` of a 1-detector, 60 000-bin job that ran first; the
+   artefact cache is off, ``FLUOROSIM_ARTEFACT_CACHE_BYTES=0``, so that every CSV is rendered);
+5. ``--cancels`` running jobs are cancelled, each timed from the request to the status ``cancelled``.
 
 Requests are sent open-loop: request i is due at ``t0 + i / rate`` whatever happened to the earlier ones, over a
 pool of keep-alive HTTP/1.1 connections (a minimal asyncio client, so the load generator itself costs little).
@@ -35,6 +41,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import urllib.request
 from pathlib import Path
@@ -48,6 +55,17 @@ LONG_SCENE = {
     "spectral_grid": {"start_nm": 500, "stop_nm": 500, "step_nm": 1},
     "photons": 50_000_000, "seed": 12345,
 }
+BIG_RESULT_SCENE = {
+    "geometry": {"kind": "slab", "thickness_cm": 0.1, "n_medium": 1.4},
+    "medium": {"scattering_per_cm": 20.0, "absorption_per_cm": 2.0, "anisotropy": 0.8},
+    "source": {"kind": "pencil", "wavelength_nm": 500.0},
+    "detectors": [{"name": "below", "face": "bottom"}],
+    "spectral_grid": {"start_nm": 470, "stop_nm": 529.999, "step_nm": 0.001},
+    "photons": 20000, "seed": 4242,
+}
+"""60 000 bins: a CSV of about 3 MB."""
+KEYS: dict[str, str] = {}
+"""The bench's keys by scope (read, submit, admin)."""
 SMALL_SCENE = {
     "geometry": {"kind": "slab", "thickness_cm": 0.1, "n_medium": 1.4},
     "medium": {"scattering_per_cm": 20.0, "absorption_per_cm": 2.0, "anisotropy": 0.8},
@@ -62,8 +80,9 @@ SMALL_SCENE = {
 class Connection:
     """One keep-alive HTTP/1.1 connection."""
 
-    def __init__(self, host: str, port: int):
+    def __init__(self, host: str, port: int, key: str | None = None):
         self.host, self.port = host, port
+        self.key = key
         self.reader = self.writer = None
 
     async def open(self) -> None:
@@ -76,6 +95,8 @@ class Connection:
         if self.writer is None:
             await self.open()
         head = f"{method} {path} HTTP/1.1\r\nHost: {self.host}\r\n"
+        if self.key:
+            head += f"Authorization: Bearer {self.key}\r\n"
         if body is not None:
             head += f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n"
         data = (head + "\r\n").encode() + (body or b"")
@@ -108,12 +129,13 @@ class Connection:
         self.reader = self.writer = None
 
 
-async def run_load(url: str, method: str, make_path, make_body, rate: float, n: int, connections: int) -> dict:
+async def run_load(url: str, method: str, make_path, make_body, rate: float, n: int, connections: int,
+                   key: str | None = None) -> dict:
     """Send ``n`` requests open-loop at ``rate`` per second over ``connections`` keep-alive connections."""
     u = urlsplit(url)
     pool: asyncio.Queue = asyncio.Queue()
     for _ in range(connections):
-        c = Connection(u.hostname, u.port or 80)
+        c = Connection(u.hostname, u.port or 80, key)
         await c.open()
         pool.put_nowait(c)
     scheduled, service, statuses, errors = [], [], {}, []
@@ -193,21 +215,79 @@ def children(pid: int) -> list[int]:
 
 
 # ---------------------------------------------------------------------------------------------- the service
-def http(url: str, method: str = "GET", body: dict | None = None) -> tuple[int, dict]:
-    req = urllib.request.Request(url, data=json.dumps(body).encode() if body is not None else None, method=method,
-                                 headers={"content-type": "application/json"})
+def http(url: str, method: str = "GET", body: dict | None = None, key: str | None = None,
+         raw: bool = False) -> tuple[int, dict | bytes]:
+    headers = {"content-type": "application/json"}
+    key = key or KEYS.get("admin")
+    if key:
+        headers["authorization"] = f"Bearer {key}"
+    data = json.dumps(body).encode() if body is not None else (b"{}" if method == "POST" else None)
+    req = urllib.request.Request(url, data=data, method=method, headers=headers)
     try:
-        with urllib.request.urlopen(req, timeout=30) as r:
-            return r.status, json.loads(r.read())
+        with urllib.request.urlopen(req, timeout=60) as r:
+            payload = r.read()
+            return r.status, payload if raw else json.loads(payload)
     except urllib.error.HTTPError as e:
         return e.code, json.loads(e.read() or b"{}")
 
 
+CLI = [sys.executable, "-c", "from simulator.cli import app; app()"]
+
+
+def service_env(tmp: str) -> dict[str, str]:
+    return {**os.environ, "FLUOROSIM_DATABASE_URL": f"sqlite:///{tmp}/load.db", "FLUOROSIM_MAX_QUEUE": "1000000",
+            "FLUOROSIM_WORKERS": "1", "FLUOROSIM_AUTH": "required", "FLUOROSIM_ARTEFACT_CACHE_BYTES": "0"}
+
+
+def make_keys(tmp: str) -> None:
+    """One key per scope, with quotas high enough for the bench (``fluorosim keys create``)."""
+    for scope in ("read", "submit", "admin"):
+        out = subprocess.run([*CLI, "keys", "create", f"bench-{scope}", "--scope", scope, "--max-active-jobs",
+                              "1000000", "--photons-per-day", "1e15"], env=service_env(tmp), check=True,
+                             capture_output=True, text=True)
+        KEYS[scope] = out.stdout.strip().splitlines()[0]
+
+
 def start_service(port: int, tmp: str) -> subprocess.Popen:
-    env = {**os.environ, "FLUOROSIM_DATABASE_URL": f"sqlite:///{tmp}/load.db", "FLUOROSIM_MAX_QUEUE": "1000000",
-           "FLUOROSIM_WORKERS": "1"}
-    return subprocess.Popen([sys.executable, "-c", "from simulator.cli import app; app()", "serve", "--port", str(port),
-                             "--log-level", "warning"], env=env, start_new_session=True)
+    return subprocess.Popen([*CLI, "serve", "--port", str(port), "--log-level", "warning"], env=service_env(tmp),
+                            start_new_session=True)
+
+
+def big_import_body(i: int) -> dict:
+    """A fluorophore import of about 6 MB: an excitation spectrum of 190 000 points from 300 nm (the importer
+    takes at most 200 000), written with 14 decimals."""
+    rows = "\n".join(f"{300 + j * 0.0015:.8f},{0.5 + 0.4 * ((j % 1000) / 1000):.14f}" for j in range(190_000))
+    ex = "wavelength_nm,relative\n" + rows + "\n"
+    em = "wavelength_nm,relative\n" + "\n".join(f"{w},{1.0 if w == 520 else 0.1}" for w in range(480, 561)) + "\n"
+    return {"id": f"bench_big_{i}", "name": "bench import", "excitation": {"content": ex, "filename": "ex.csv"},
+            "excitation_kind": "relative", "extinction_peak": 50000, "extinction_peak_nm": 450,
+            "emission": {"content": em, "filename": "em.csv"}, "quantum_yield": 0.5}
+
+
+class HeavyLoad(threading.Thread):
+    """Imports and CSV renders, one after the other, until stopped; records their statuses and durations."""
+
+    def __init__(self, base: str, csv_job: str):
+        super().__init__(daemon=True)
+        self.base, self.csv_job = base, csv_job
+        self.stop_event = threading.Event()
+        self.done: list[tuple[str, int, float]] = []
+        self.body = big_import_body(0)
+        self.body_bytes = len(json.dumps(self.body))
+
+    def run(self) -> None:
+        i = 0
+        while not self.stop_event.is_set():
+            i += 1
+            t0 = time.perf_counter()
+            status, _ = http(self.base + "/dyes", "POST", {**self.body, "id": f"bench_big_{i}_{os.getpid()}"},
+                             key=KEYS.get("admin"))
+            self.done.append(("import", status, time.perf_counter() - t0))
+            if self.stop_event.is_set():
+                break
+            t0 = time.perf_counter()
+            status, _ = http(f"{self.base}/jobs/{self.csv_job}/result?format=csv", key=KEYS.get("admin"), raw=True)
+            self.done.append(("csv", status, time.perf_counter() - t0))
 
 
 def wait_ready(base: str, timeout: float = 300) -> None:
@@ -228,6 +308,7 @@ def cancel_latencies(base: str, first_job: str, n: int) -> list[float]:
     out, job_id = [], first_job
     if n < 1:
         http(f"{base}/jobs/{first_job}/cancel", "POST")
+        return out
     for i in range(n):
         if i:
             body = {**LONG_SCENE, "seed": 777_000 + i + int(time.time())}
@@ -247,6 +328,9 @@ def cancel_latencies(base: str, first_job: str, n: int) -> list[float]:
     return out
 
 
+HEAVY = "GET /dyes/{id}/spectra during imports and CSV"
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--url", help="A running service (default: start one).")
@@ -257,6 +341,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--connections", type=int, default=8)
     ap.add_argument("--dye", default="egfp")
     ap.add_argument("--cancels", type=int, default=3, help="Running jobs to cancel, timing each cancellation.")
+    ap.add_argument("--key", help="With --url: an admin key of that service.")
+    ap.add_argument("--no-heavy", action="store_true", help="Leave out phase 4 (imports and CSV).")
     ap.add_argument("--json", action="store_true", help="Print the figures as JSON.")
     args = ap.parse_args(argv)
     if min(args.rate, args.submit_rate) <= 0 or min(args.requests, args.submissions, args.connections) < 1:
@@ -266,7 +352,10 @@ def main(argv: list[str] | None = None) -> dict:
     tmp = tempfile.mkdtemp(prefix="fluorosim-load-")
     if args.url:
         base = args.url.rstrip("/")
+        if args.key:
+            KEYS.update(read=args.key, submit=args.key, admin=args.key)
     else:
+        make_keys(tmp)
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
@@ -274,7 +363,18 @@ def main(argv: list[str] | None = None) -> dict:
         base = f"http://127.0.0.1:{port}"
     try:
         wait_ready(base)
-        status, job = http(base + "/simulations", "POST", {**LONG_SCENE, "seed": int(time.time()) % 100_000})
+        # the job whose CSV phase 4 renders runs first (one worker: before the long background job)
+        status, big = http(base + "/simulations", "POST", {**BIG_RESULT_SCENE, "seed": int(time.time()) % 100_000},
+                           key=KEYS.get("submit"))
+        if status not in (200, 202):
+            raise SystemExit(f"could not submit the large-result job: {status} {big}")
+        deadline = time.monotonic() + 300
+        while http(f"{base}/jobs/{big['id']}", key=KEYS.get("submit"))[1]["status"] != "succeeded":
+            if time.monotonic() > deadline:
+                raise SystemExit("the large-result job did not succeed")
+            time.sleep(0.2)
+        status, job = http(base + "/simulations", "POST", {**LONG_SCENE, "seed": int(time.time()) % 100_000},
+                           key=KEYS.get("submit"))
         if status not in (200, 202):
             raise SystemExit(f"could not submit the background job: {status} {job}")
         deadline = time.monotonic() + 120
@@ -288,16 +388,29 @@ def main(argv: list[str] | None = None) -> dict:
         out = {"machine": {"cpus": os.cpu_count(), "loadavg_before": os.getloadavg()}}
         seed0 = int(time.time() * 1000) % 10**9
 
-        for name, kwargs in (
-            ("GET /dyes/{id}/spectra", dict(method="GET", make_path=lambda i: f"/dyes/{args.dye}/spectra",
-                                            make_body=lambda i: None, rate=args.rate, n=args.requests)),
-            ("POST /simulations", dict(method="POST", make_path=lambda i: "/simulations",
-                                       make_body=lambda i: json.dumps({**SMALL_SCENE, "seed": seed0 + i}).encode(),
-                                       rate=args.submit_rate, n=args.submissions)),
-        ):
+        spectra = dict(method="GET", make_path=lambda i: f"/dyes/{args.dye}/spectra", make_body=lambda i: None,
+                       rate=args.rate, n=args.requests, key=KEYS.get("read"))
+        phases = [("GET /dyes/{id}/spectra", spectra),
+                  ("POST /simulations", dict(method="POST", make_path=lambda i: "/simulations",
+                                             make_body=lambda i: json.dumps({**SMALL_SCENE,
+                                                                             "seed": seed0 + i}).encode(),
+                                             rate=args.submit_rate, n=args.submissions, key=KEYS.get("submit")))]
+        if not args.no_heavy:
+            phases.append((HEAVY, spectra))
+        for name, kwargs in phases:
+            heavy = None
+            if name == HEAVY:
+                heavy = HeavyLoad(base, big["id"])
+                heavy.start()
+                time.sleep(0.5)  # the first import is under way
             busy0, total0 = cpu_busy()
             own0, http0, work0 = time.process_time(), proc_cpu(http_pids), proc_cpu(worker_pids)
             res = asyncio.run(run_load(base, connections=args.connections, **kwargs))
+            if heavy is not None:
+                heavy.stop_event.set()
+                heavy.join(120)
+                res["heavy"] = {"import_body_bytes": heavy.body_bytes,
+                                "done": [{"what": w, "status": st, "s": round(d, 3)} for w, st, d in heavy.done]}
             busy1, total1 = cpu_busy()
             own1, http1, work1 = time.process_time(), proc_cpu(http_pids), proc_cpu(worker_pids)
             wall = res["elapsed_s"]
@@ -333,7 +446,9 @@ def main(argv: list[str] | None = None) -> dict:
         lat = out["cancel_latency_s"]
         if lat:
             print(f"cancellation of a running job: {', '.join(f'{x:.2f}' for x in lat)} s (max {max(lat):.2f} s)")
-        for name in ("GET /dyes/{id}/spectra", "POST /simulations"):
+        for name in ("GET /dyes/{id}/spectra", "POST /simulations", HEAVY):
+            if name not in out:
+                continue
             r = out[name]
             s, v, c = r["scheduled_ms"], r["service_ms"], r["cpu"]
             print(f"{name}: {r['requests']} requests at {r['target_rate']:g}/s -> {r['achieved_rate']:.1f} req/s, "
@@ -347,6 +462,10 @@ def main(argv: list[str] | None = None) -> dict:
                   + (f", HTTP process {c['http_process_cpus']:.2f} ({c['http_cpu_ms_per_request']:.2f} ms CPU per "
                      f"request), worker {c['worker_cpus']:.2f}, other processes {other:.2f}" if other is not None
                      else ""))
+            if "heavy" in r:
+                h = r["heavy"]
+                print(f"  meanwhile ({h['import_body_bytes']:,}-byte imports, CSV of a 60 000-bin result): "
+                      + ", ".join(f"{d['what']} {d['status']} {d['s']:.2f} s" for d in h["done"]))
     return out
 
 
