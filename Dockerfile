@@ -1,5 +1,8 @@
 # fluorosim HTTP service: `docker build -t fluorosim .` then
-#   docker run --init -p 8000:8000 -v fluorosim-data:/data fluorosim
+#   docker run --init -p 8000:8000 -v fluorosim-data:/data -e FLUOROSIM_ADMIN_KEY=fsk_... fluorosim
+# It binds 0.0.0.0, so API keys are required (FLUOROSIM_AUTH=required): FLUOROSIM_ADMIN_KEY (read once at start,
+# stored as its hash) is the first admin key; more with `docker exec CONTAINER fluorosim keys create NAME --scope
+# submit`. Set FLUOROSIM_ALLOWED_HOSTS to the names clients use (docs/service.md, Security and Deployment).
 # The SQLite database (spectra and jobs, the system of record) lives on the /data volume; the numba cache is
 # compiled into the image at build time (and recompiled, once, into the writable NUMBA_CACHE_DIR if the CPU
 # differs). Settings are FLUOROSIM_* environment variables (docs/service.md), e.g. -e FLUOROSIM_WORKERS=2.
@@ -28,7 +31,8 @@ ENV PATH=/opt/venv/bin:$PATH \
     NUMBA_CACHE_DIR=/var/cache/fluorosim/numba \
     MPLCONFIGDIR=/tmp/matplotlib \
     FLUOROSIM_DATABASE_URL=sqlite:////data/fluorosim.db \
-    FLUOROSIM_WORKERS=1
+    FLUOROSIM_WORKERS=1 \
+    FLUOROSIM_AUTH=required
 USER fluorosim
 WORKDIR /home/fluorosim
 # compile both estimators' kernels into the numba cache (a throw-away database: /data stays empty in the image)

@@ -13,7 +13,9 @@ stops it at the end (with ``--url``, give ``--key``, an admin key). Then:
 1. a long simulation job is submitted and the bench waits until it is running (its worker keeps one core busy
    for the whole measurement: the target condition "while a simulation job runs"); the job is checked to be
    still running at the end;
-2. ``GET /dyes/{id}/spectra`` (default ``egfp``) at ``--rate`` requests/s, ``--requests`` requests;
+2. ``GET /dyes/{id}/spectra`` (default ``egfp``) at ``--rate`` requests/s, ``--requests`` requests, first without
+   a key (a public read: the baseline, in the same run, of what checking a key costs), then with the ``read``
+   key;
 3. ``POST /simulations`` (a small scene, a new seed each time, so each is a new job) at ``--submit-rate``
    requests/s, ``--submissions`` requests;
 4. ``GET /dyes/{id}/spectra`` again at ``--rate``, while a thread keeps the HTTP service busy with heavy
@@ -329,6 +331,7 @@ def cancel_latencies(base: str, first_job: str, n: int) -> list[float]:
 
 
 HEAVY = "GET /dyes/{id}/spectra during imports and CSV"
+NO_KEY = "GET /dyes/{id}/spectra without a key (public read: the baseline of the key's cost)"
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -390,7 +393,7 @@ def main(argv: list[str] | None = None) -> dict:
 
         spectra = dict(method="GET", make_path=lambda i: f"/dyes/{args.dye}/spectra", make_body=lambda i: None,
                        rate=args.rate, n=args.requests, key=KEYS.get("read"))
-        phases = [("GET /dyes/{id}/spectra", spectra),
+        phases = [(NO_KEY, {**spectra, "key": None}), ("GET /dyes/{id}/spectra", spectra),
                   ("POST /simulations", dict(method="POST", make_path=lambda i: "/simulations",
                                              make_body=lambda i: json.dumps({**SMALL_SCENE,
                                                                              "seed": seed0 + i}).encode(),
@@ -446,7 +449,7 @@ def main(argv: list[str] | None = None) -> dict:
         lat = out["cancel_latency_s"]
         if lat:
             print(f"cancellation of a running job: {', '.join(f'{x:.2f}' for x in lat)} s (max {max(lat):.2f} s)")
-        for name in ("GET /dyes/{id}/spectra", "POST /simulations", HEAVY):
+        for name in (NO_KEY, "GET /dyes/{id}/spectra", "POST /simulations", HEAVY):
             if name not in out:
                 continue
             r = out[name]

@@ -142,11 +142,14 @@ class KeyStore:
     def lookup(self, key: str) -> KeyRow | None:
         """The active key ``key`` is, or None (unknown or revoked)."""
         h = key_hash(key)
-        with Session(self.engine) as s:
-            k = s.scalar(select(ApiKey).where(ApiKey.key_hash == h))
-            if k is None or k.revoked_at is not None or not hmac.compare_digest(k.key_hash, h):
-                return None
-            return KeyRow.of(k)
+        t = ApiKey.__table__
+        with self.engine.connect() as conn:  # Core, no ORM session: this runs on every authenticated request
+            k = conn.execute(select(t).where(t.c.key_hash == h)).first()
+        if k is None or k.revoked_at is not None or not hmac.compare_digest(k.key_hash, h):
+            return None
+        return KeyRow(id=k.id, name=k.name, scope=k.scope, created_at=k.created_at, revoked_at=None,
+                      max_active_jobs=k.max_active_jobs, photons_per_day=k.photons_per_day,
+                      max_stored_bytes=k.max_stored_bytes)
 
     def audit(self, key_name: str | None, action: str, target: str | None = None, detail: str | None = None,
               session: Session | None = None) -> None:

@@ -61,6 +61,8 @@ class Job(Base):
     before keys existed (visible to admin keys only once authentication is on)."""
     photons_done: Mapped[int | None] = mapped_column(BigInteger, nullable=True)
     """Photons the job actually ran (its result's provenance), charged to its key's daily quota."""
+    stored_bytes: Mapped[int | None] = mapped_column(BigInteger, nullable=True)
+    """Bytes of its request and result, charged to its key's storage quota (None: from before service_0002)."""
 
 
 class JobResult(Base):

@@ -14,7 +14,22 @@ from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any, cast, overload
 
-from sqlalchemy import ColumnElement, CursorResult, Engine, Executable, and_, delete, func, not_, select, update
+from sqlalchemy import (
+    ColumnElement,
+    CursorResult,
+    Engine,
+    Executable,
+    Select,
+    and_,
+    bindparam,
+    case,
+    delete,
+    func,
+    not_,
+    or_,
+    select,
+    update,
+)
 from sqlalchemy.orm import Session
 
 from .models import FINISHED, AuditEntry, Job, JobResult, ServiceLock, utcnow
@@ -110,6 +125,21 @@ class Claimed:
     attempts: int
 
 
+def _usage_query() -> Select:
+    """:meth:`JobStore.usage` as one statement with bound ``owner`` and ``since`` (built once: building it costs
+    more CPU than running it)."""
+    t = Job.__table__.c
+    charged = case((and_(t.created_at >= bindparam("since"), not_(and_(t.status == "cancelled",
+                                                                       t.started_at.is_(None)))),
+                    func.coalesce(t.photons_done, t.photons, 0)), else_=0)
+    active = case((or_(t.status == "queued", t.status == "running"), 1), else_=0)
+    return select(func.coalesce(func.sum(active), 0), func.coalesce(func.sum(charged), 0),
+                  func.coalesce(func.sum(func.coalesce(t.stored_bytes, 0)), 0)).where(t.owner == bindparam("owner"))
+
+
+_USAGE = _usage_query()
+
+
 class JobStore:
     """Jobs in the database behind ``engine`` (migrated by :func:`service.migrate.upgrade`: ``service/migrations``)."""
 
@@ -123,7 +153,7 @@ class JobStore:
         now = utcnow()
         job = Job(id=uuid.uuid4().hex, kind=kind, status="queued", cache_key=cache_key, code_version=code_version,
                   request=request, photons=photons, progress=0.0, cancel_requested=False, attempts=0,
-                  created_at=now, updated_at=now, owner=owner)
+                  created_at=now, updated_at=now, owner=owner, stored_bytes=len(request))
         with Session(self.engine) as s, s.begin():
             s.add(job)
             s.flush()
@@ -143,7 +173,8 @@ class JobStore:
         """
         now = utcnow()
         with Session(self.engine) as s, s.begin():
-            _cursor(s, update(ServiceLock).where(ServiceLock.name == "admission").values(n=ServiceLock.n + 1))
+            lock = ServiceLock.__table__  # Core: the ORM's bulk-update bookkeeping costs milliseconds here
+            s.connection().execute(update(lock).where(lock.c.name == "admission").values(n=lock.c.n + 1))
             waiting = int(s.scalar(select(func.count()).select_from(Job).where(Job.status == "queued")) or 0)
             if waiting >= max_queue:
                 raise Refused(f"the queue is full: {waiting} jobs are waiting (at most {max_queue}, "
@@ -152,7 +183,8 @@ class JobStore:
                 self._check_quota(s, quota, photons, len(request), now)
             job = Job(id=uuid.uuid4().hex, kind=kind, status="queued", cache_key=cache_key,
                       code_version=code_version, request=request, photons=photons, progress=0.0,
-                      cancel_requested=False, attempts=0, created_at=now, updated_at=now, owner=owner)
+                      cancel_requested=False, attempts=0, created_at=now, updated_at=now, owner=owner,
+                      stored_bytes=len(request))
             s.add(job)
             s.add(AuditEntry(at=now, key_name=audit_name, action=f"{kind}.submit", target=job.id,
                              detail=f"photons={photons}"))
@@ -161,24 +193,16 @@ class JobStore:
 
     def usage(self, owner: str, since: datetime | None = None, session: Session | None = None) -> dict[str, int]:
         """What a key uses: ``active`` jobs (queued or running), ``photons`` of its jobs of the last 24 hours
-        (those it ran, or will run; jobs cancelled before they started count nothing), ``stored_bytes``."""
-        since = since or utcnow() - timedelta(days=1)
+        (those it ran, or will run; jobs cancelled before they started count nothing), ``stored_bytes`` (its
+        requests and results); one indexed query."""
+        params = {"owner": owner, "since": since or utcnow() - timedelta(days=1)}
         s = session or Session(self.engine)
         try:
-            active = s.scalar(select(func.count()).select_from(Job).where(
-                Job.owner == owner, Job.status.in_(("queued", "running"))))
-            charged = func.coalesce(Job.photons_done, Job.photons, 0)
-            photons = s.scalar(select(func.coalesce(func.sum(charged), 0)).where(
-                Job.owner == owner, Job.created_at >= since,
-                not_(and_(Job.status == "cancelled", Job.started_at.is_(None)))))
-            req = s.scalar(select(func.coalesce(func.sum(func.length(Job.request)), 0)).where(Job.owner == owner))
-            res = s.scalar(select(func.coalesce(func.sum(func.length(JobResult.body)), 0))
-                           .join(Job, Job.id == JobResult.job_id).where(Job.owner == owner))
-            return {"active": int(active or 0), "photons": int(photons or 0),
-                    "stored_bytes": int(req or 0) + int(res or 0)}
+            row = s.execute(_USAGE, params).one()
         finally:
             if session is None:
                 s.close()
+        return {"active": int(row[0]), "photons": int(row[1]), "stored_bytes": int(row[2])}
 
     def _check_quota(self, s: Session, q: Quota, photons: int | None, request_bytes: int, now: datetime) -> None:
         if photons is not None and photons > q.photons_per_day:
@@ -268,7 +292,7 @@ class JobStore:
         with Session(self.engine) as s, s.begin():
             s.execute(update(Job).where(Job.id == job_id, Job.status == "queued")
                       .values(status="cancelled", finished_at=now, updated_at=now, cancel_requested=True,
-                              error="cancelled before it started", request=""))  # its body is not kept
+                              error="cancelled before it started", request="", stored_bytes=0))  # body dropped
             s.execute(update(Job).where(Job.id == job_id, Job.status == "running")
                       .values(cancel_requested=True, updated_at=now))
             job = s.get(Job, job_id)
@@ -305,7 +329,8 @@ class JobStore:
             old = select(Job.id).where(Job.status.in_(FINISHED), Job.finished_at < finished_before)
             s.execute(delete(JobResult).where(JobResult.job_id.in_(old)))
             n = _cursor(s, delete(Job).where(Job.status.in_(FINISHED), Job.finished_at < finished_before)).rowcount
-            s.execute(update(Job).where(Job.status == "cancelled", Job.request != "").values(request=""))
+            s.execute(update(Job).where(Job.status == "cancelled", Job.request != "").values(request="",
+                                                                                          stored_bytes=0))
             return n
 
     def result(self, job_id: str) -> str:
@@ -371,6 +396,9 @@ class JobStore:
             values["photons_done"] = photons_done
         if status == "cancelled":
             values["request"] = ""
+            values["stored_bytes"] = 0
+        elif result is not None:
+            values["stored_bytes"] = func.coalesce(Job.stored_bytes, 0) + len(result)
         if status == "succeeded":
             values["progress"] = 1.0
         with Session(self.engine) as s, s.begin():

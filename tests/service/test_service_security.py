@@ -273,8 +273,7 @@ def test_deeply_nested_input_is_422_not_a_500(svc):
     r = c.post("/simulations", json=bad, headers=bearer(k["alice"]))
     assert r.status_code == 422 and "FLUOROSIM_MAX_NESTING_DEPTH" in fields(r)["body"]
     r = c.post("/calibrations", json={"spec": {"x": _nested(600)}, "data": "1,2"}, headers=bearer(k["alice"]))
-    assert r.status_code in (422, 501)  # 501 where the calibration module is not installed
-    assert r.status_code != 500
+    assert r.status_code == 422 and "FLUOROSIM_MAX_NESTING_DEPTH" in fields(r)["spec"]
 
 
 def test_the_cli_exits_2_on_deeply_nested_scene_files(tmp_path):

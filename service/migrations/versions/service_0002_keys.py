@@ -1,4 +1,5 @@
-"""API keys, the audit log, the admission lock, record owners; jobs get an owner and the photons they ran.
+"""API keys, the audit log, the admission lock, record owners; jobs get an owner, the photons they ran and the
+bytes they store.
 
 Existing jobs keep every column; their ``owner`` is NULL (jobs from before keys: admin keys only, once
 authentication is on).
@@ -22,6 +23,7 @@ def upgrade() -> None:
     with op.batch_alter_table("jobs") as batch:
         batch.add_column(sa.Column("owner", sa.String(32), nullable=True))
         batch.add_column(sa.Column("photons_done", sa.BigInteger(), nullable=True))
+        batch.add_column(sa.Column("stored_bytes", sa.BigInteger(), nullable=True))
         batch.create_index("ix_jobs_owner_created", ["owner", "created_at"])
     op.create_table(
         "api_keys",
@@ -69,5 +71,6 @@ def downgrade() -> None:
     op.drop_table("api_keys")
     with op.batch_alter_table("jobs") as batch:
         batch.drop_index("ix_jobs_owner_created")
+        batch.drop_column("stored_bytes")
         batch.drop_column("photons_done")
         batch.drop_column("owner")
