@@ -37,6 +37,7 @@ from .migrate import open_engine
 from .models import utcnow
 from .pool import WorkerPool
 from .routes import dyes, health, jobs
+from .schemas import DyeCreate
 from .settings import Settings
 from .state import ServiceState
 from .store import JobStore
@@ -340,7 +341,8 @@ def _openapi(app: FastAPI) -> Callable[[], dict[str, Any]]:
         if app.openapi_schema:
             return app.openapi_schema
         schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
-        _, defs = models_json_schema([(Scene, "validation")], ref_template="#/components/schemas/{model}")
+        _, defs = models_json_schema([(Scene, "validation"), (DyeCreate, "validation")],
+                                     ref_template="#/components/schemas/{model}")
         comps = schema.setdefault("components", {}).setdefault("schemas", {})
         for name, s in defs.get("$defs", {}).items():
             comps.setdefault(name, s)

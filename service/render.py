@@ -9,15 +9,19 @@ Measured before (issue 17): a CSV of a 200k-bin result cost 1.1 s of the HTTP pr
 from __future__ import annotations
 
 import asyncio
+import json
 import multiprocessing as mp
 import os
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
+from pydantic import ValidationError
+
+from simulator.jsonlimits import depth_problem
 from spectra_db.schemas import RecordCreate
 
-from .errors import Busy, InputError
+from .errors import Busy, InputError, summary, validation_items
 from .imports import build_record
 from .plot import result_csv, result_png
 from .schemas import DyeCreate
@@ -34,13 +38,33 @@ def _init(nice: int) -> None:
             pass
 
 
-def _import(body: DyeCreate) -> tuple[str, Any, Any]:
-    """:func:`service.imports.build_record` with its :class:`InputError` returned, not raised (its items would not
-    survive pickling)."""
+def _import(raw: bytes, max_depth: int) -> tuple[str, Any, Any]:
+    """Parse and validate a ``POST /dyes`` body and read its files (:func:`service.imports.build_record`), all in
+    the render process: a 6 MB body costs the HTTP process no JSON parsing. Returns ``("ok", (request, record),
+    None)`` or ``("error", detail, items)`` (an :class:`InputError`'s items would not survive pickling)."""
     try:
-        return "ok", build_record(body), None
+        try:
+            data = json.loads(raw, parse_constant=_refuse_constant)
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError, ValueError) as exc:
+            msg = f"not valid JSON: {exc}" if isinstance(exc, json.JSONDecodeError) else (
+                "nested too deeply" if isinstance(exc, RecursionError) else f"not valid JSON ({exc})")
+            raise InputError(f"invalid request: body: {msg}", [{"field": "body", "message": msg}]) from None
+        why = depth_problem(data, max_depth)
+        if why is not None:
+            msg = f"{why} (FLUOROSIM_MAX_NESTING_DEPTH)"
+            raise InputError(f"invalid request: body: {msg}", [{"field": "body", "message": msg}])
+        try:
+            body = DyeCreate.model_validate(data)
+        except ValidationError as exc:
+            items = [{**i, "field": i["field"] or "body"} for i in validation_items(exc)]
+            raise InputError(summary(items, "request"), items) from None
+        return "ok", (body.model_copy(update={"excitation": None, "emission": None}), build_record(body)), None
     except InputError as exc:
         return "error", exc.detail, exc.errors
+
+
+def _refuse_constant(name: str):
+    raise ValueError(f"{name} is not a number JSON allows")
 
 
 class Renderer:
@@ -83,9 +107,10 @@ class Renderer:
         """:func:`service.plot.result_png`."""
         return await self.run(result_png, job_id, body)
 
-    async def record(self, body: DyeCreate) -> RecordCreate:
-        """:func:`service.imports.build_record`; raises its :class:`InputError`."""
-        status, value, errors = await self.run(_import, body)
+    async def record(self, raw: bytes, max_depth: int) -> tuple[DyeCreate, RecordCreate]:
+        """The import request (without its files' contents) and the record it makes (:func:`_import`); raises
+        :class:`InputError`."""
+        status, value, errors = await self.run(_import, raw, max_depth)
         if status == "error":
             raise InputError(value, errors)
         return value

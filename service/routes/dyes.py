@@ -16,7 +16,7 @@ import time
 from typing import Annotated, Any, Literal, get_args
 
 import numpy as np
-from fastapi import APIRouter, Header, Query, Response
+from fastapi import APIRouter, Header, Query, Request, Response
 from sqlalchemy.orm import Session
 
 from spectra_db import RecordExists, RecordNotFound, SpectraError, SpectraRepository, SpectrumNotFound, resample
@@ -27,7 +27,7 @@ from ..deps import RepoDep, SettingsDep, StateDep
 from ..errors import Conflict, InputError, NotFound, summary
 from ..models import RecordOwner, utcnow
 from ..records import is_shipped
-from ..schemas import DyeCreate, DyeSpectraPublic, ErrorPublic, Resampling
+from ..schemas import DyeSpectraPublic, ErrorPublic, Resampling
 from ..state import ServiceState
 
 router = APIRouter(tags=["dyes"])
@@ -230,7 +230,12 @@ async def get_spectra(
     return Response(body, media_type=media)
 
 
-@router.post("/dyes", status_code=201, response_model=RecordPublic,
+DYE_BODY = {"requestBody": {"required": True, "description": "The options of `fluorosim dyes import` and the "
+                                                           "files' contents.",
+                            "content": {"application/json": {"schema": {"$ref": "#/components/schemas/DyeCreate"}}}}}
+
+
+@router.post("/dyes", status_code=201, response_model=RecordPublic, openapi_extra=DYE_BODY,
              responses={401: {"model": ErrorPublic, "description": "No valid API key."},
                         403: {"model": ErrorPublic, "description": "Not an admin key, or a shipped id without "
                                                                    "`replace_shipped`."},
@@ -239,18 +244,19 @@ async def get_spectra(
                         422: {"model": ErrorPublic, "description": "Invalid record or spectrum file: the field, row "
                                                                    "and rule (the rules of `fluorosim dyes import`)."},
                         503: ERRORS[503]})
-async def import_dye(body: DyeCreate, repo: RepoDep, state: StateDep, response: Response, caller: Admin):
+async def import_dye(request: Request, repo: RepoDep, state: StateDep, response: Response, caller: Admin):
     """Import a fluorophore from its excitation and emission spectra, with the validation of
     ``fluorosim dyes import`` (one transaction; an existing id needs ``new_version``; old versions never change).
     Needs an admin key. A new version of a shipped id also needs ``replace_shipped``, and scenes naming that id
-    keep the shipped version unless they give ``dye_version``. The files are read in the render process
-    (:mod:`service.render`), off the HTTP process."""
+    keep the shipped version unless they give ``dye_version``. The body is parsed and validated and the files
+    are read in the render process (:mod:`service.render`), off the HTTP process."""
+    raw = await request.body()
+    body, create = await state.renderer.record(raw, state.settings.max_nesting_depth)
     if body.new_version and await asyncio.to_thread(is_shipped, repo, body.id):
         if not body.replace_shipped:
             msg = (f"'{body.id}' is a shipped record: a new version of it needs \"replace_shipped\": true (scenes "
                    "naming it keep the shipped version unless they give dye_version); or import under another id")
             raise Forbidden(msg, [{"field": "replace_shipped", "message": msg}])
-    create = await state.renderer.record(body)
 
     def store():
         try:
