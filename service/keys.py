@@ -8,14 +8,16 @@ itself is printed once, when it is created, and never stored.
 
 from __future__ import annotations
 
+import builtins
 import hashlib
 import hmac
 import secrets
 import uuid
 from dataclasses import dataclass
 from datetime import datetime
+from typing import cast
 
-from sqlalchemy import Engine, func, select, update
+from sqlalchemy import Engine, Table, func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -142,7 +144,7 @@ class KeyStore:
     def lookup(self, key: str) -> KeyRow | None:
         """The active key ``key`` is, or None (unknown or revoked)."""
         h = key_hash(key)
-        t = ApiKey.__table__
+        t = cast(Table, ApiKey.__table__)
         with self.engine.connect() as conn:  # Core, no ORM session: this runs on every authenticated request
             k = conn.execute(select(t).where(t.c.key_hash == h)).first()
         if k is None or k.revoked_at is not None or not hmac.compare_digest(k.key_hash, h):
@@ -162,7 +164,7 @@ class KeyStore:
         with Session(self.engine) as s, s.begin():
             s.add(entry)
 
-    def audit_log(self, limit: int = 100) -> list[AuditEntry]:
+    def audit_log(self, limit: int = 100) -> builtins.list[AuditEntry]:
         """The newest entries."""
         with Session(self.engine) as s:
             rows = s.scalars(select(AuditEntry).order_by(AuditEntry.id.desc()).limit(limit)).all()

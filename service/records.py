@@ -5,32 +5,27 @@ their newest version, as before."""
 
 from __future__ import annotations
 
-from typing import Any
-
 from spectra_db import RecordNotFound, SpectraRepository
 from spectra_db.schemas import RecordPublic
 
 
-class PinnedRepository:
-    """A :class:`SpectraRepository` whose :meth:`get` without a version gives a shipped id's shipped version;
-    everything else is the repository's."""
+class PinnedRepository(SpectraRepository):
+    """The repository of ``repo``'s database whose :meth:`get` without a version gives a shipped id's shipped
+    version; everything else is :class:`SpectraRepository`'s."""
 
     def __init__(self, repo: SpectraRepository):
-        self.repo = repo
+        super().__init__(repo.engine)
 
     def get(self, record_id: str, version: int | None = None) -> RecordPublic:
         """The record: ``version``, else the shipped version of a shipped id, else the newest."""
         if version is None:
             try:
-                first = self.repo.get(record_id, 1)
+                first = super().get(record_id, 1)
             except RecordNotFound:
                 first = None
             if first is not None and first.shipped:
                 return first
-        return self.repo.get(record_id, version)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.repo, name)
+        return super().get(record_id, version)
 
 
 def is_shipped(repo: SpectraRepository, record_id: str) -> bool:

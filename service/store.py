@@ -20,6 +20,7 @@ from sqlalchemy import (
     Engine,
     Executable,
     Select,
+    Table,
     and_,
     bindparam,
     case,
@@ -128,7 +129,7 @@ class Claimed:
 def _usage_query() -> Select:
     """:meth:`JobStore.usage` as one statement with bound ``owner`` and ``since`` (built once: building it costs
     more CPU than running it)."""
-    t = Job.__table__.c
+    t = cast(Table, Job.__table__).c
     charged = case((and_(t.created_at >= bindparam("since"), not_(and_(t.status == "cancelled",
                                                                        t.started_at.is_(None)))),
                     func.coalesce(t.photons_done, t.photons, 0)), else_=0)
@@ -173,7 +174,7 @@ class JobStore:
         """
         now = utcnow()
         with Session(self.engine) as s, s.begin():
-            lock = ServiceLock.__table__  # Core: the ORM's bulk-update bookkeeping costs milliseconds here
+            lock = cast(Table, ServiceLock.__table__)  # Core: the ORM bulk-update bookkeeping costs milliseconds
             s.connection().execute(update(lock).where(lock.c.name == "admission").values(n=lock.c.n + 1))
             waiting = int(s.scalar(select(func.count()).select_from(Job).where(Job.status == "queued")) or 0)
             if waiting >= max_queue:
