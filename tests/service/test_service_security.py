@@ -24,7 +24,8 @@ from starlette.routing import Route
 from starlette.testclient import TestClient
 from typer.testing import CliRunner
 
-from service.app import MAX_TRACEBACK_CHARS, CatchAll
+from service.app import MAX_TRACEBACK_CHARS, CatchAll, create_app
+from service.cli import _loopback
 from service.keys import KeyStore
 from service.migrate import open_engine
 from service.models import Job, utcnow
@@ -445,3 +446,29 @@ def test_the_keys_command_line_creates_lists_and_revokes(tmp_path):
     assert runner.invoke(cli_app, ["keys", "revoke", "ci", "--database-url", url]).exit_code == 0
     assert keys.lookup(key) is None
     assert runner.invoke(cli_app, ["keys", "revoke", "nope", "--database-url", url]).exit_code == 2
+
+
+def test_cors_answers_only_the_configured_origins(tmp_path):
+    app = create_app(make_settings(tmp_path, cors_origins="https://app.example"))
+    c = TestClient(app)  # no start-up needed: the middleware answers the preflight
+    ok = c.options("/simulations", headers={"Origin": "https://app.example", "Access-Control-Request-Method": "POST"})
+    assert ok.headers.get("access-control-allow-origin") == "https://app.example"
+    bad = c.options("/simulations", headers={"Origin": "https://attacker.example",
+                                             "Access-Control-Request-Method": "POST"})
+    assert "access-control-allow-origin" not in bad.headers
+
+
+def test_serving_beyond_loopback_requires_keys():
+    assert _loopback("127.0.0.1") and _loopback("::1") and _loopback("localhost")
+    assert not _loopback("0.0.0.0") and not _loopback("192.168.1.10")
+
+
+def test_the_admin_key_of_the_environment_is_stored_at_start(tmp_path):
+    key = "fsk_" + "a" * 40
+    with started(make_settings(tmp_path, admin_key=key, auth="required")) as c:
+        assert c.get("/jobs", headers=bearer(key)).status_code == 200
+        assert c.get("/jobs", headers=bearer("fsk_" + "b" * 40)).status_code == 401
+    keys = KeyStore(open_engine(f"sqlite:///{tmp_path / 'service.db'}"))
+    assert [(k.name, k.scope) for k in keys.list()] == [("admin", "admin")]
+    with open_engine(f"sqlite:///{tmp_path / 'service.db'}").connect() as conn:
+        assert key not in str(conn.exec_driver_sql("select * from api_keys").fetchall())
