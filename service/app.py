@@ -31,6 +31,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from simulator.scene import Scene
 from spectra_db import SpectraRepository
 
+from .auth import require
 from .errors import ServiceError, error_body, request_validation_items, summary
 from .keys import KeyStore
 from .migrate import open_engine
@@ -250,6 +251,33 @@ class JsonOnly:
         await self.app(scope, receive, send)
 
 
+DOCS_PATHS = ("/docs", "/docs/oauth2-redirect", "/redoc", "/openapi.json")
+
+
+class DocsGuard:
+    """ASGI middleware: with ``FLUOROSIM_PUBLIC_READ=false`` the OpenAPI schema and docs need a ``read`` key too
+    (FastAPI serves them without dependencies)."""
+
+    def __init__(self, app: ASGIApp):
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http" and scope["path"] in DOCS_PATHS:
+            state: ServiceState = scope["app"].state.service
+            if not state.settings.public_read:
+                try:
+                    await require("read")(Request(scope, receive))
+                except ServiceError as exc:
+                    body = json.dumps(exc.body()).encode()
+                    await send({"type": "http.response.start", "status": exc.status_code,
+                                "headers": [(b"content-type", b"application/json"),
+                                            (b"content-length", str(len(body)).encode()),
+                                            *((k.lower().encode(), v.encode()) for k, v in exc.headers.items())]})
+                    await send({"type": "http.response.body", "body": body})
+                    return
+        await self.app(scope, receive, send)
+
+
 MAX_TRACEBACK_CHARS = 8000
 """An unexpected error's traceback is logged once, its last frames and at most this many characters."""
 
@@ -368,6 +396,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.service = ServiceState(settings)
     # the last added runs first: hosts, then CORS (only where configured), then body size and content type
     app.add_middleware(CatchAll)
+    app.add_middleware(DocsGuard)
     app.add_middleware(JsonOnly)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
     if settings.origin_list():

@@ -16,7 +16,7 @@ from datetime import timedelta
 from pathlib import Path
 
 import pytest
-from service_support import SMALL_SCENE, make_settings, scene, started
+from service_support import SMALL_SCENE, make_settings, scene, started, wait_for
 from sqlalchemy import update
 from starlette.applications import Starlette
 from starlette.middleware import Middleware
@@ -472,3 +472,14 @@ def test_the_admin_key_of_the_environment_is_stored_at_start(tmp_path):
     assert [(k.name, k.scope) for k in keys.list()] == [("admin", "admin")]
     with open_engine(f"sqlite:///{tmp_path / 'service.db'}").connect() as conn:
         assert key not in str(conn.exec_driver_sql("select * from api_keys").fetchall())
+
+
+def test_without_public_reads_the_spectra_and_the_docs_need_a_read_key(tmp_path):
+    settings = make_settings(tmp_path, auth="required", public_read=False)
+    _, key = KeyStore(open_engine(settings.database_url)).create("r", "read")
+    with TestClient(create_app(settings)) as c:
+        wait_for(lambda: c.get("/ready", headers=bearer(key)).status_code == 200, 60, what="/ready")
+        for path in ("/openapi.json", "/docs", "/dyes/egfp", "/ready"):
+            r = c.get(path)
+            assert r.status_code == 401 and r.json()["errors"][0]["field"] == "header.authorization", path
+        assert c.get("/openapi.json", headers=bearer(key)).status_code == 200
