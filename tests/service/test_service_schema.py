@@ -2,8 +2,8 @@
 documented status code and content type, and a body that matches the documented schema.
 
 The service runs without workers (submitted jobs stay queued; the queue limit is small, so 429 is exercised)
-and with the test settings' photon cap, with authentication required: every request carries an admin key. The number of examples is bounded so that the test takes well under a
-minute.
+and with the test settings' photon cap, with authentication required: every request carries an admin key. The
+number of examples is bounded so that the test takes well under a minute.
 """
 
 from __future__ import annotations
