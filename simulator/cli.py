@@ -25,6 +25,7 @@ import typer
 from pydantic import ValidationError
 
 from .clitools import err, fail, format_validation_error, open_runner
+from .jsonlimits import depth_problem
 
 if TYPE_CHECKING:  # rich.progress is imported when a bar first appears (CLI start-up laziness)
     from rich.progress import Progress, TaskID
@@ -42,8 +43,12 @@ def _read_scene(path: Path):
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         fail(f"{path}: not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}")
+    except RecursionError:
+        fail(f"{path}: not valid JSON: nested too deeply")
     if not isinstance(data, dict):
         fail(f"{path}: a scene must be a JSON object")
+    if (why := depth_problem(data)) is not None:  # before resolve's deepcopy and the validators recurse
+        fail(f"{path}: {why}")
     return Scene, data
 
 
@@ -87,8 +92,10 @@ def _register_subcommands() -> None:
 
     app.add_typer(dyes_app, name="dyes")
     from service.cli import serve  # CLI start-up laziness: loaded when the sub-command runs
+    from service.keys_cli import app as keys_app  # CLI start-up laziness: loaded when the sub-command runs
 
     app.command("serve")(serve)
+    app.add_typer(keys_app, name="keys")
 
     from .calibration.cli import calibrate  # CLI start-up laziness: loaded when the sub-command runs
 
