@@ -42,6 +42,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from .checks import mean_launched_energy
+from .lower import KernelInputs
+from .scene import Scene
 from .spectral import integrate_bins
 from .stats import binomial_stderr
 
@@ -222,7 +224,7 @@ def camera_png(camera: CameraResult, path: str | Path, *, fluorescence_only: boo
     return write_png(path, srgb, text), factor
 
 
-def camera_results(scene, ki, tally) -> dict[str, CameraResult]:
+def camera_results(scene: Scene, ki: KernelInputs, tally) -> dict[str, CameraResult]:
     """Per-camera results of a forward run: the summary, the count images, and XYZ (needs colour-science)."""
     cams = scene.cameras
     if not cams:

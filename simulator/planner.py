@@ -37,7 +37,8 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel
 
-from .lower import emission_distributions, source_indices
+from .lower import KernelInputs, emission_distributions, source_indices
+from .scene import Scene
 from .stopping import QUALITY_TARGETS
 
 CASCADE_SAFETY = 2.0
@@ -76,7 +77,7 @@ def _target(scene) -> float | None:
     return None
 
 
-def _sizes_cm(ki) -> tuple[float, float]:
+def _sizes_cm(ki: KernelInputs) -> tuple[float, float]:
     """Half the smallest and the sum of the finite inner dimensions (inf, inf for none)."""
     size = np.asarray(ki.inner_hi) - np.asarray(ki.inner_lo)
     finite = size[np.isfinite(size)]
@@ -85,7 +86,7 @@ def _sizes_cm(ki) -> tuple[float, float]:
     return 0.5 * float(finite.min()), float(finite.sum())
 
 
-def reabsorption_probability(ki) -> float:
+def reabsorption_probability(ki: KernelInputs) -> float:
     """P_reabs: the QY-weighted emission's probability of absorption by a fluorophore before it escapes.
 
     Per emission bin, ``mu_a,fl / mu_a (1 - exp(-mu_a L))`` with ``mu_a`` all absorption and the escape path
@@ -112,7 +113,7 @@ def reabsorption_probability(ki) -> float:
     return float((w.sum(axis=0) * p).sum() / weight) if weight > 0 else 0.0
 
 
-def plan_scene(scene, ki) -> tuple[Plan, dict]:
+def plan_scene(scene: Scene, ki: KernelInputs) -> tuple[Plan, dict]:
     """The plan of a validated scene and its lowered inputs, and the scene changes its shortcuts make."""
     target = _target(scene)
     items: list[PlanItem] = []

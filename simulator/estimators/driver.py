@@ -14,6 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..lower import KernelInputs
 from ..runners import PER_CHUNK, LocalRunner, Runner, Submitted
 from ..seeding import chunk_states
 from ..stopping import StoppingRule
@@ -156,8 +157,8 @@ def run_kernel(runner: Runner | None, kernel: Callable, bind_args: tuple, *, see
                            progress=progress, pipelined=runner is not None and runner.pipelined)
 
 
-def run_photon_chunks(kernel: Callable, ki, tally, *, photons: int, seed: int, chunk_photons: int, threads: int,
-                      bytes_per_chunk: int, error: Callable[[], float], rule: StoppingRule | None,
+def run_photon_chunks(kernel: Callable, ki: KernelInputs, tally, *, photons: int, seed: int, chunk_photons: int,
+                      threads: int, bytes_per_chunk: int, error: Callable[[], float], rule: StoppingRule | None,
                       batch_chunks: int | None, progress: Callable[[int, int], None] | None,
                       runner: Runner | None) -> None:
     """Run a photon kernel ``kernel(ki, states, sizes)`` over the chunks of a run, adding to ``tally`` in chunk order.
