@@ -33,6 +33,8 @@ FLUOR = {
     "emission": {"wavelength_nm": [500.0, 550.0, 600.0], "relative": [0.0, 1.0, 0.0]},
 }
 
+# The scenes are written out here rather than taken from simulator.samples or the tests: the script must run
+# unchanged against older checkouts (the baseline of a refactoring), which have neither.
 SCENES = {
     # tests/simulator/test_bad_scenes.py GOOD
     "bad_scenes_good": {
