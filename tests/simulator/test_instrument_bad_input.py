@@ -91,7 +91,8 @@ def test_view_on_a_slab_and_with_the_path_estimator_are_refused(tmp_path):
 
 def test_bad_instrument_input_is_http_422(tmp_path):
     scene = _set(copy.deepcopy(GOOD), "detectors.0.view", {"window_cm": [1.2, 0.2]})
-    settings = Settings(database_url=f"sqlite:///{tmp_path / 'service.db'}", workers=0, warmup=False)
+    settings = Settings(database_url=f"sqlite:///{tmp_path / 'service.db'}", workers=0, warmup=False,
+                        allowed_hosts="testserver")  # the test client's Host (TrustedHostMiddleware, issue 17)
     with TestClient(create_app(settings)) as client:
         for _ in range(600):
             if client.get("/ready").status_code == 200:
