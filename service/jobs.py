@@ -10,6 +10,10 @@ A *calibration* job holds the calibration spec and the lab data. The calibration
 not installed, :func:`calibration_unavailable` says why and ``POST /calibrations`` answers 501. The one seam is
 :func:`run_calibration`.
 
+A *sphere* job holds an integrating-sphere file (IAD ``.rxt`` text) and the options of ``fluorosim sphere``; it
+is read at submission (:func:`simulator.sphere.rxt.parse_rxt`: a malformed file is refused naming the line and
+the value) and inverted by :func:`run_sphere` (:func:`simulator.sphere.inverse.invert`).
+
 Runs report progress through a callback after every batch (about a second of work); the callback raises
 :class:`JobCancelled` when the job was asked to stop, which unwinds the estimator between batches.
 """
@@ -28,14 +32,19 @@ from typing import Any, Protocol
 import numpy as np
 from pydantic import ValidationError
 
-from simulator.api import scene_sha256, simulate
+from simulator.api import package_version, scene_sha256, simulate
 from simulator.jsonlimits import depth_problem
 from simulator.resolve import has_references, resolve_references
 from simulator.scene import Scene
+from simulator.sphere.inverse import NoiseModel, SphereInversionError, fixed_g, invert
+from simulator.sphere.inverse import Settings as SphereSettings
+from simulator.sphere.report import medium_from_rows
+from simulator.sphere.rxt import RxtError, parse_rxt
 from simulator.stopping import rule_for
 from spectra_db import SpectraRepository
 
 from .errors import InputError, summary, validation_items
+from .schemas import SphereCreate
 from .settings import Settings
 
 log = logging.getLogger("fluorosim.service")
@@ -316,6 +325,96 @@ def run_calibration(spec: dict, data_csv: str, progress: Callable[[str, int, int
     return _plain(result.summary)
 
 
+# ---------------------------------------------------------------------------------------------- sphere
+SPHERE_PATH = "rxt"
+"""The name a submitted ``.rxt`` text goes by in messages and in the summary's ``file``."""
+
+
+def _sphere_settings(body: SphereCreate, threads: int | None = None) -> SphereSettings:
+    return SphereSettings(photons=body.photons, design_points=body.design_points, holdout_points=body.holdout_points,
+                          seed=body.seed, g_fixed=body.g, threads=threads, max_steps=body.max_steps,
+                          check_every=min(250, body.max_steps // 4))
+
+
+def sphere_photons(design: int, holdout: int, photons: int) -> int:
+    """Photons of one emulator build: ``design`` simulations of ``photons``, ``holdout`` of twice as many."""
+    return photons * (design + 2 * holdout)
+
+
+def validate_sphere(body: SphereCreate, settings: Settings) -> Submission:
+    """Read the ``.rxt`` text and check the options against the service's limits.
+
+    The photons charged at submission are those of one emulator with all its rebuilds (``box_retries``); the
+    job's result records the photons it ran (``photons``), which replace them.
+
+    Raises
+    ------
+    InputError
+        The file is malformed (the reader's message names the line and the value) or cannot be inverted
+        (field ``rxt``), or a simulation or the whole job needs more photons than the service allows.
+    """
+    try:
+        rxt = parse_rxt(body.rxt, path=SPHERE_PATH)
+        g_fixed = fixed_g(rxt, body.g)
+    except (RxtError, SphereInversionError) as exc:
+        raise InputError(f"invalid sphere file: {exc}", [{"field": "rxt", "message": str(exc)}]) from None
+    if 2 * body.photons > settings.max_photons:
+        raise _limit("photons", f"at most {settings.max_photons // 2:,} photons per design simulation on this "
+                                f"service (the hold-out simulations run twice as many; got {body.photons:,}; "
+                                "FLUOROSIM_MAX_PHOTONS sets the limit)")
+    sphere = _sphere_settings(body)
+    design = sphere.design_points or (64 if g_fixed is None else 32)
+    photons = sphere_photons(design, sphere.holdout_points, body.photons) * (1 + sphere.box_retries)
+    if photons > settings.max_calibration_photons:
+        raise _limit("photons", f"the inversion may need {photons:,} photons ({design} design and "
+                                f"{sphere.holdout_points} hold-out simulations, up to {1 + sphere.box_retries} "
+                                f"emulator builds); at most {settings.max_calibration_photons:,} on this service "
+                                "(FLUOROSIM_MAX_CALIBRATION_PHOTONS)")
+    request = body.model_dump_json()
+    key = hashlib.sha256(request.encode()).hexdigest()  # the file's text and every option (seed included)
+    return Submission(kind="sphere", request=request, cache_key=key, photons=photons)
+
+
+def run_sphere(request: str, progress: Callable[[str, int, int], None], cancelled: Callable[[], bool], *,
+               threads: int | None = None) -> dict:
+    """Invert a stored sphere job with :func:`simulator.sphere.inverse.invert`; returns its summary (the
+    ``summary.json`` of ``fluorosim sphere``) as plain JSON data, with ``medium`` (the fitted medium of the
+    posterior medians, :func:`simulator.sphere.report.medium_from_rows`, or null and ``medium_skipped``),
+    ``fluorosim_version`` and ``photons`` (what the emulator simulations ran).
+
+    Parameters
+    ----------
+    request : str
+        The :class:`~service.schemas.SphereCreate` JSON (validated when it was submitted).
+    progress : callable
+        ``progress(stage, done, total)`` after every design and hold-out simulation and every row (stages
+        ``design``, ``holdout``, ``rows``); it may raise to stop the job.
+    cancelled : callable
+        ``cancelled() -> bool``, asked at every progress report; True stops the inversion with
+        :class:`JobCancelled` (between simulations, or after a row's chain).
+    threads : int, optional
+        Numba threads of the simulations.
+    """
+    body = SphereCreate.model_validate_json(request)
+
+    def report(stage: str, done: int, total: int) -> None:
+        progress(stage, done, total)
+        if cancelled():
+            raise JobCancelled("cancelled")
+
+    sphere = _sphere_settings(body, threads)
+    result = invert(parse_rxt(body.rxt, path=SPHERE_PATH), noise=NoiseModel(body.sigma_abs, body.sigma_rel),
+                    settings=sphere, progress=report)
+    medium, why = medium_from_rows(result["rows"])
+    result["medium"] = medium
+    if why is not None:
+        result["medium_skipped"] = why
+    result["fluorosim_version"] = package_version()
+    result["photons"] = sum(sphere_photons(b["design_points"], sphere.holdout_points if b["holdout"] else 0,
+                                           sphere.photons) for e in result["emulators"] for b in e["boxes"])
+    return _plain(result)
+
+
 # ---------------------------------------------------------------------------------------------- the worker's side
 class Progress(Protocol):
     """What a running job reports to: ``progress(fraction, stage)`` after every batch (it may raise to stop the
@@ -341,4 +440,10 @@ def execute(kind: str, request: str, progress: Progress, *, threads: int | None 
 
         return json.dumps(run_calibration(req["spec"], req["data"], stage_progress, progress.cancelled,
                                           threads=threads, runner=runner))
+    if kind == "sphere":
+
+        def sphere_progress(stage: str, done: int, total: int) -> None:
+            progress(done / total if total else 0.0, stage)
+
+        return json.dumps(run_sphere(request, sphere_progress, progress.cancelled, threads=threads))
     raise ValueError(f"unknown job kind {kind!r}")

@@ -10,13 +10,13 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
 from simulator.result import SimulationResult
 from spectra_db.schemas import SpectrumPublic
 
 JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
-JobKind = Literal["simulation", "calibration"]
+JobKind = Literal["simulation", "calibration", "sphere"]
 
 
 def _not_dots(name: str) -> str:
@@ -136,6 +136,34 @@ class CalibrationCreate(_In):
     data: Annotated[str, Field(min_length=1, description="Lab data CSV: wavelength_nm,value[,sigma] per line")]
 
 
+class SphereCreate(_In):
+    """``POST /spheres``: an integrating-sphere file (IAD ``.rxt`` text) and the options of ``fluorosim sphere``
+    (:func:`simulator.sphere.invert`)."""
+
+    rxt: Annotated[str, Field(min_length=1, description="The .rxt file's text (IAD1).")]
+    sigma_abs: Annotated[float, Field(ge=0.0, le=1.0)] = 0.002
+    """Absolute standard deviation of each reading."""
+    sigma_rel: Annotated[float, Field(ge=0.0, le=1.0)] = 0.01
+    """Relative standard deviation of each reading."""
+    g: Annotated[float, Field(gt=-1.0, lt=1.0)] = 0.0
+    """Anisotropy when the file has no M_U (IAD's ``-g``)."""
+    photons: Annotated[int, Field(ge=1000)] = 200_000
+    """Photons per emulator design simulation (the hold-out simulations run twice as many)."""
+    design_points: Annotated[int, Field(ge=8, le=1000)] | None = None
+    """Emulator design simulations (default 64 with fitted g, 32 with g fixed)."""
+    holdout_points: Annotated[int, Field(ge=0, le=1000)] = 8
+    """Hold-out simulations that measure the emulator's error."""
+    max_steps: Annotated[int, Field(ge=100, le=100_000)] = 3000
+    """Most emcee steps per row (it stops earlier once the autocorrelation time settles)."""
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+
+    @model_validator(mode="after")
+    def _some_noise(self) -> SphereCreate:
+        if self.sigma_abs + self.sigma_rel <= 0:
+            raise ValueError("sigma_abs and sigma_rel must not both be 0")
+        return self
+
+
 class JobLinks(BaseModel):
     """Where to find the job's state, events, result and plot."""
 
@@ -193,7 +221,8 @@ class JobPage(BaseModel):
 
 class JobResultPublic(BaseModel):
     """``GET /jobs/{id}/result``: the job's result: a :class:`SimulationResult` (with its provenance) for a
-    simulation, the calibration summary (parameters, diagnostics, checks, provenance) for a calibration."""
+    simulation, the calibration summary (parameters, diagnostics, checks, provenance) for a calibration, the
+    inversion summary (``summary.json`` of ``fluorosim sphere``, with ``medium``) for a sphere job."""
 
     job_id: str
     kind: JobKind

@@ -1,5 +1,5 @@
-"""Jobs: ``POST /simulations``, ``POST /calibrations``, ``GET /jobs``, ``/jobs/{id}`` and its events, result,
-plot and cancellation.
+"""Jobs: ``POST /simulations``, ``POST /calibrations``, ``POST /spheres``, ``GET /jobs``, ``/jobs/{id}`` and its
+events, result, plot and cancellation.
 
 A submission is validated here (the scene, with dyes resolved, and the service's limits), stored as a queued job
 (the database is the system of record) and picked up by a worker process. An identical input (the same
@@ -25,7 +25,7 @@ from simulator.checks import CHECKS_VERSION
 from ..auth import Caller, Reader, Submitter, Unauthorized, check_stream_token, require, stream_token
 from ..deps import JsonBody, RepoDep, SettingsDep, StateDep, StoreDep
 from ..errors import Busy, Conflict, NotFound, ServiceError
-from ..jobs import Submission, calibration_unavailable, validate_calibration, validate_simulation
+from ..jobs import Submission, calibration_unavailable, validate_calibration, validate_simulation, validate_sphere
 from ..records import PinnedRepository
 from ..schemas import (
     CalibrationCreate,
@@ -36,6 +36,7 @@ from ..schemas import (
     JobPublic,
     JobResultPublic,
     JobStatus,
+    SphereCreate,
     StreamTokenPublic,
 )
 from ..state import ServiceState
@@ -159,6 +160,15 @@ def submit_calibration(body: CalibrationCreate, state: StateDep, store: StoreDep
         raise ServiceError(why, status_code=501)
     return _submit(validate_calibration(body.spec, body.data, settings, PinnedRepository(repo)), state, store,
                    response, caller)
+
+
+@router.post("/spheres", status_code=202, response_model=JobPublic, responses=SUBMIT)
+def submit_sphere(body: SphereCreate, state: StateDep, store: StoreDep, settings: SettingsDep, response: Response,
+                  caller: Submitter):
+    """Queue the inversion of an integrating-sphere file (202, ``Location: /jobs/{id}``): posteriors of mu_a,
+    mu_s' and g for every row, as ``fluorosim sphere FILE.rxt`` computes them. The file is read now: a malformed
+    one is 422 naming the line and the value (field ``rxt``)."""
+    return _submit(validate_sphere(body, settings), state, store, response, caller)
 
 
 @router.get("/jobs", response_model=JobPage, responses={**E422, **E503})

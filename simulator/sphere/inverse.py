@@ -364,12 +364,15 @@ def invert_row(emu: SphereEmulator, row: dict, noise: NoiseModel, settings: Sett
     return entry
 
 
-def invert(rxt: RxtFile, *, noise: NoiseModel | None = None, settings: Settings | None = None,
-           progress=None) -> dict:
-    """Posteriors for every row of ``rxt``; returns the ``summary.json`` dict (see the module docstring)."""
-    noise = noise or NoiseModel()
-    settings = settings or Settings()
-    t0 = time.perf_counter()
+def fixed_g(rxt: RxtFile, default: float = 0.0) -> float | None:
+    """The fixed anisotropy of the inversion of ``rxt``, or None where g is fitted (every row has M_R, M_T and
+    M_U and no ``g`` column); ``default`` where the rows give none (IAD's ``-g``).
+
+    Raises
+    ------
+    SphereInversionError
+        A row lacks M_T, or the rows give different g values (one emulator per file needs one fixed g).
+    """
     if rxt.readings < 2 or any(r["m_t"] is None for r in rxt.rows):
         raise SphereInversionError(f"{rxt.path}: the inversion needs M_R and M_T in every row (this file has "
                                    f"{rxt.readings} reading(s) per row)")
@@ -379,7 +382,17 @@ def invert(rxt: RxtFile, *, noise: NoiseModel | None = None, settings: Settings 
     if len(gs) > 1:
         raise SphereInversionError(f"{rxt.path}: rows give different g values ({sorted(gs)[:4]}...); one emulator "
                                    "per file needs one fixed g")
-    g_fixed = None if three else (gs.pop() if gs else settings.g_fixed)
+    return None if three else (gs.pop() if gs else default)
+
+
+def invert(rxt: RxtFile, *, noise: NoiseModel | None = None, settings: Settings | None = None,
+           progress=None) -> dict:
+    """Posteriors for every row of ``rxt``; returns the ``summary.json`` dict (see the module docstring)."""
+    noise = noise or NoiseModel()
+    settings = settings or Settings()
+    t0 = time.perf_counter()
+    g_fixed = fixed_g(rxt, settings.g_fixed)
+    three = g_fixed is None
     pilot_list: list[np.ndarray] = []
     for r in rxt.rows:
         pilot_list.append(_pilot(rxt, r, g_fixed, pilot_list[-1] if pilot_list else None))
