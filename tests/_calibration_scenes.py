@@ -1,10 +1,14 @@
-"""Small, fast scenes and specs for the calibration tests (inline Gaussian dye spectra, no database)."""
+"""Small, fast scenes and specs for the calibration tests (inline Gaussian dye spectra, no database), the known
+truth of the recovery spec and its synthetic measurement (used by tests/calibration and tests/service)."""
 
 from __future__ import annotations
 
 import copy
 
 import numpy as np
+
+from simulator.calibration import load_spec
+from simulator.calibration.emulator import simulate_spectrum
 
 WL = np.arange(400.0, 701.0, 5.0)
 
@@ -54,3 +58,33 @@ def recovery_spec(**overrides) -> dict:
     for key, value in overrides.items():
         spec[key] = value
     return spec
+
+
+TRUTH = {"conc": 8e-6, "mus": 15.0, "scale": 1e4}
+
+
+def synthetic(spec: dict, values: list[float], *, scale: float, seed: int, photons: int, signal: str = "total",
+              rel: float = 0.03, floor: float = 0.01, shift_nm: float = 0.0, background: float = 0.0,
+              lo: float = 460.0, hi: float = 640.0, with_sigma: bool = True) -> tuple[str, float]:
+    """CSV text of a synthetic measurement, and the noise sd's floor (data units)."""
+    model = load_spec(spec)
+    scene = model.scene_at(values)
+    sp = simulate_spectrum(scene, detector=0, signal=signal, bins=slice(None), photons=photons, seed=10**6 + seed)
+    grid = scene.spectral_grid.centres_nm
+    lam = np.arange(lo, hi + 1e-9, 4.0)
+    y = scale * np.interp(lam - shift_nm, grid, sp.value) + background
+    var_mc = scale**2 * np.interp(lam - shift_nm, grid, sp.variance)
+    base = floor * float(np.max(np.abs(y - background)))
+    sd = np.sqrt((rel * (y - background)) ** 2 + base**2)
+    rng = np.random.default_rng(seed)
+    data = y + rng.normal(0.0, sd)
+    lines = ["wavelength_nm,value,sigma" if with_sigma else "wavelength_nm,value"]
+    for i, w in enumerate(lam):
+        s = np.sqrt(sd[i] ** 2 + var_mc[i])
+        lines.append(f"{w:.17g},{data[i]:.17g},{s:.17g}" if with_sigma else f"{w:.17g},{data[i]:.17g}")
+    return "\n".join(lines) + "\n", base
+
+
+def inside(summary: dict, name: str, value: float, lo: str = "p2_5", hi: str = "p97_5") -> bool:
+    p = summary["parameters"][name]
+    return p[lo] <= value <= p[hi]

@@ -14,6 +14,7 @@ import signal
 import time
 
 import pytest
+from _calibration_scenes import TRUTH, inside, synthetic
 from service_support import LONG_SCENE, SMALL_SCENE, make_settings, scene, wait_for, wait_job
 
 from simulator import simulate
@@ -175,7 +176,6 @@ def test_a_calibration_job_runs_on_the_worker_and_recovers_known_parameters(clie
     on the worker (progress, then succeeded) and its result holds the posterior summary, truths inside their 95%
     intervals (the calibration's own recovery test asserts the same in-process)."""
     from _calibration_scenes import recovery_spec
-    from test_calibration import TRUTH, inside, synthetic
 
     text, _ = synthetic(recovery_spec(), [TRUTH["conc"], TRUTH["mus"]], scale=TRUTH["scale"], seed=3, photons=100_000)
     r = client.post("/calibrations", json={"spec": recovery_spec(), "data": text})
