@@ -101,7 +101,7 @@ def _register_subcommands() -> None:
 
     app.command("calibrate")(calibrate)
 
-    from .sphere.cli import sphere
+    from .sphere.cli import sphere  # CLI start-up laziness: loaded when the sub-command runs
 
     app.command("sphere")(sphere)
 

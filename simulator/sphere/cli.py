@@ -27,6 +27,7 @@ def sphere(
     threads: Annotated[int | None, typer.Option(help="Numba threads (default: all cores).")] = None,
 ) -> None:
     """Posteriors of the optical properties of the sample in an integrating-sphere file (.rxt)."""
+    # CLI start-up laziness: the inversion (numba, emcee, matplotlib) is imported when the command runs
     from .inverse import NoiseModel, Settings, SphereInversionError, invert
     from .report import write_outputs
     from .rxt import RxtError, read_rxt
