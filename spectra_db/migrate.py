@@ -46,6 +46,19 @@ def own_tables(metadata: MetaData) -> IncludeNameFn:
     return include_name
 
 
+def run_online_migrations(metadata: MetaData, version_table: str) -> None:
+    """The body of an Alembic ``env.py`` of this project's chains: migrate on the engine handed over in
+    ``config.attributes["engine"]`` (by :func:`upgrade`), with the chain's own version table, comparing only
+    ``metadata``'s tables (:func:`own_tables`: the other chain's tables in the same database are left alone)."""
+    from alembic import context  # alembic's context exists only while alembic runs an env.py
+
+    engine = context.config.attributes["engine"]
+    with engine.begin() as connection:
+        context.configure(connection=connection, target_metadata=metadata, render_as_batch=True,
+                          version_table=version_table, include_name=own_tables(metadata))
+        context.run_migrations()
+
+
 def current_heads(engine: Engine, version_table: str = VERSION_TABLE) -> tuple[str, ...]:
     """The revisions the database behind ``engine`` is at in the chain of ``version_table`` (empty when none)."""
     with engine.connect() as conn:
