@@ -361,6 +361,11 @@ def compare_detectors(fwd, others: dict[str, Any], n_fwd: int, min_counts: int, 
                 if math.isfinite(z):
                     out["bid_path"].append((z, name, "bid-path"))
                     cells.append(f"bid-path {z:+.2f}")
+                held = (bb >= 0.01 * max(bb.sum(), 1e-300)) & (np.hypot(bs, ps) > 0)
+                zbp = (bb - pb)[held] / np.hypot(bs, ps)[held]
+                if zbp.size:
+                    out["bid_path_band"].extend((float(x), name, "bid-path band") for x in zbp)
+                    cells.append(f"band {zbp[np.argmax(np.abs(zbp))]:+.2f}")
         lines.append("  ".join(cells))
     return lines
 
@@ -546,8 +551,9 @@ def camera_report(label: str, raw: dict, k: int, args, out: dict, timing: dict) 
         ok = fb >= 150
         zb = (c.block_counts[ok] - fb[ok] / f.launched_photons) / np.hypot(c.block_counts_stderr[ok], f_se[ok])
         out["camera_block"].extend((float(z), label, est) for z in zb)
-        cells = [f"  {est} {r['photons']} ph: blocks {ok.sum()} worst "
-                 f"{zb[np.argmax(np.abs(zb))] if zb.size else math.nan:+.2f} spread {zb.std() if zb.size > 1 else 0:.2f}"]
+        worst = zb[np.argmax(np.abs(zb))] if zb.size else math.nan
+        cells = [f"  {est} {r['photons']} ph: blocks {ok.sum()} worst {worst:+.2f} "
+                 f"spread {zb.std() if zb.size > 1 else 0:.2f}"]
         for a, s in (("total", "total_stderr"), ("fluorescence_total", "fluorescence_total_stderr"),
                      ("energy_fraction", "energy_fraction_stderr")):
             z = zscore(getattr(c, a), getattr(c, s), getattr(f, a), getattr(f, s))
@@ -573,9 +579,9 @@ def z_stats(name: str, zs: list[tuple[float, str, str]]) -> None:
     finite = z[np.isfinite(z)]
     n = finite.size
     exp4, exp45 = n * 6.334e-5, n * 6.795e-6
-    print(f"{name:>22}: n {n:5d} mean {finite.mean():+.3f} spread {finite.std():.3f} |z|>3 {int((abs(finite) > 3).sum())}"
-          f" (normal {n * 2.7e-3:.2f}) >4 {int((abs(finite) > 4).sum())} ({exp4:.3f}) >4.5 "
-          f"{int((abs(finite) > 4.5).sum())} ({exp45:.4f}) non-finite {int((~np.isfinite(z)).sum())}")
+    print(f"{name:>22}: n {n:5d} mean {finite.mean():+.3f} spread {finite.std():.3f} "
+          f"|z|>3 {int((abs(finite) > 3).sum())} (normal {n * 2.7e-3:.2f}) >4 {int((abs(finite) > 4).sum())} "
+          f"({exp4:.3f}) >4.5 {int((abs(finite) > 4.5).sum())} ({exp45:.4f}) non-finite {int((~np.isfinite(z)).sum())}")
     for x, a, b in sorted(zs, key=lambda t: -abs(t[0]) if math.isfinite(t[0]) else -1e300)[:3]:
         if abs(x) > 3 or not math.isfinite(x):
             print(f"{'':>24}{x:+.2f} {a} {b}")
@@ -600,7 +606,8 @@ def main() -> None:
     args.camera_estimators = [e for e in args.camera_estimators.split(",") if e]
     print(f"# bench/agreement.py seed {args.seed} scenes {args.scenes} budget {args.budget} s "
           f"NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', '-')} load {os.getloadavg()}", flush=True)
-    out: dict[str, list] = {k: [] for k in ("total", "band", "all_light", "bid_path", "ledger", "forced_nee",
+    out: dict[str, list] = {k: [] for k in ("total", "band", "all_light", "bid_path", "bid_path_band", "ledger",
+                                            "forced_nee",
                                             "camera_block", "camera_total", "camera_band", "refusals")}
     timing: dict[str, dict] = {}
     t_start = time.perf_counter()
@@ -619,6 +626,7 @@ def main() -> None:
     z_stats("10 nm bands", out["band"])
     z_stats("bid all light", out["all_light"])
     z_stats("bid vs path", out["bid_path"])
+    z_stats("bid vs path, bands", out["bid_path_band"])
     z_stats("ledgers bid vs fwd", out["ledger"])
     z_stats("forced NEE", out["forced_nee"])
     z_stats("camera 8x8 blocks", out["camera_block"])

@@ -399,10 +399,18 @@ def _line_distance(x, a, u):
 
 @njit(**JIT)
 def _excite_and_follow(ki, p, d, wx, weight, state, hits, n_hits, work):
-    """Excitation scattering at p (``weight`` includes the scattering probability), then an analog walk at lambda_x.
+    """Excitation scattering at p (``weight`` includes the scattering probability), then a walk at lambda_x that
+    ends where the analog walk would (escape, or an absorption of any kind), and one emission from it.
 
-    When a fluorophore absorbs, it emits (weight times its quantum yield) and the emission is followed at
-    lambda_m to the detectors; background absorption or escape ends the path.
+    The emission is an expected-value (collision) estimate: every collision of the walk has the emission weight
+    e = sum_i P(fluorophore i absorbs | collision) QY_i (the same at each: one wavelength, a uniform medium); one
+    of the walk's n collisions is kept, uniformly (reservoir sampling), and one photon is emitted there with weight
+    ``weight`` n e (fluorophore i in proportion to its term) and followed at lambda_m to the detectors. A
+    collision is reached with the analog walk's probability (the walk goes on where the analog one scatters) and
+    E[n e 1(c kept)] = e, so the expectation is the analog absorption's, but every walk emits: an analog
+    absorption made this part of the light side a rare event at low dye absorption (one path in ~1e4 carrying
+    ~40% of a narrow-cone detector's light and the typical run's error bar far too small:
+    tests/simulator/test_path_light_side.py, docs/estimators.md "Agreement on scenes not in the tests").
     """
     nf = ki.quantum_yield.shape[0]
     mu_t_x = ki.mu_t[wx]
@@ -411,26 +419,43 @@ def _excite_and_follow(ki, p, d, wx, weight, state, hits, n_hits, work):
     cos_t = sample_hg_cos(g_x, next_uniform(state))
     cp, sp = sample_azimuth(state)
     d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
+    e_c = 0.0  # the emission weight of a collision
+    for i in range(nf):
+        e_c += (ki.interact_cdf[wx, 2 + i] - ki.interact_cdf[wx, 1 + i]) * ki.quantum_yield[i]
+    total = 0.0
+    kept = np.empty(3)
     region = REGION_MEDIUM
     for _step in range(ki.max_interactions):
         ev, region, _face = _fly(ki, p, d, region, mu_t_x, state, ki.max_interface_streak)
         if ev != EV_COLLISION:
-            return
+            break
         work[1] += 1
+        if e_c > 0.0:
+            total += e_c
+            if next_uniform(state) * total < e_c:
+                for a in range(3):
+                    kept[a] = p[a]
         u = next_uniform(state)
-        if u < p_s:
-            cos_t = sample_hg_cos(g_x, u / p_s)
-            cp, sp = sample_azimuth(state)
-            d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
-            continue
-        if u < ki.interact_cdf[wx, 1]:
-            return
-        for i in range(nf):
-            if u < ki.interact_cdf[wx, 2 + i]:
-                if ki.quantum_yield[i] > 0.0:
-                    _emit_and_follow(ki, p, i, weight * ki.quantum_yield[i], state, hits, n_hits, work)
-                return
+        if u >= p_s:
+            break
+        cos_t = sample_hg_cos(g_x, u / p_s)
+        cp, sp = sample_azimuth(state)
+        d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
+    if total <= 0.0:
         return
+    target = next_uniform(state) * e_c
+    acc = 0.0
+    chosen = -1
+    for i in range(nf):
+        term = (ki.interact_cdf[wx, 2 + i] - ki.interact_cdf[wx, 1 + i]) * ki.quantum_yield[i]
+        if term > 0.0:
+            chosen = i  # the last emitting one, should rounding leave target >= acc
+            acc += term
+            if target < acc:
+                break
+    for a in range(3):
+        p[a] = kept[a]
+    _emit_and_follow(ki, p, chosen, weight * total, state, hits, n_hits, work)
 
 
 @njit(**JIT)
