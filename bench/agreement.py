@@ -125,7 +125,8 @@ def face_source(rng: np.random.Generator, geometry: dict, face: str, radius: flo
     reach = (radius or 0.0) / cos_in
     pos = []
     for a in others:
-        room = max(0.0, face_half(geometry, a) - reach) * 0.9
+        # the beam enters the liquid (the wall's end face is an edge scene of its own: edge_scenes)
+        room = max(0.0, 0.5 * geometry["inner_size_cm"][a] - reach) * 0.9
         pos.append(round(float(rng.uniform(-room, room)) * (1.0 if rng.random() < 0.6 else 0.0), 4))
     out["position_cm"] = pos
     if rng.random() >= 0.5 or abs(direction[axis]) < 1.0:
