@@ -297,9 +297,21 @@ def run_one(raw: dict, estimator: str, seed: int, budget_s: float, cap: int) -> 
     except Exception as exc:  # noqa: BLE001 -- a refusal or a crash is a finding to report
         return {"error": f"{type(exc).__name__}: {str(exc).splitlines()[0][:300]}"}
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    compile_s = res.provenance.compile_s
-    return {"result": res, "wall": wall - compile_s, "cpu": cpu - compile_s, "photons": res.provenance.photons,
+    # a run that compiled a kernel is left out of the timing (its CPU time holds the compilation)
+    timed = res.provenance.compile_s < 0.05
+    return {"result": res, "wall": wall, "cpu": cpu, "timed": timed, "photons": res.provenance.photons,
             "scene": {**{k: v for k, v in sc.items() if k != "time_budget_s"}, "photons": res.provenance.photons}}
+
+
+def add_timing(timing: dict, key: str, r: dict) -> None:
+    t = timing.setdefault(key, {"wall": 0.0, "cpu": 0.0, "photons": 0, "runs": 0, "compiled": 0})
+    if not r["timed"]:
+        t["compiled"] += 1
+        return
+    t["wall"] += r["wall"]
+    t["cpu"] += r["cpu"]
+    t["photons"] += r["photons"]
+    t["runs"] += 1
 
 
 def bands(spectrum: list[float], stderr: list[float], step_nm: float) -> tuple[np.ndarray, np.ndarray]:
@@ -426,11 +438,7 @@ def face_scene_report(label: str, raw: dict, k: int, args, out: dict, timing: di
             print(f"  {est}: REFUSED/FAILED {r['error']}")
             out["refusals"].append((label, est, r["error"]))
             continue
-        t = timing.setdefault(est, {"wall": 0.0, "cpu": 0.0, "photons": 0, "runs": 0})
-        t["wall"] += r["wall"]
-        t["cpu"] += r["cpu"]
-        t["photons"] += r["photons"]
-        t["runs"] += 1
+        add_timing(timing, est, r)
         if args.dump:
             Path(args.dump).mkdir(parents=True, exist_ok=True)
             slug = label.replace(" ", "_").replace("/", "_")
@@ -536,11 +544,7 @@ def camera_report(label: str, raw: dict, k: int, args, out: dict, timing: dict) 
             print(f"  {est}: REFUSED/FAILED {r['error']}")
             out["refusals"].append((label, est, r["error"]))
             continue
-        t = timing.setdefault(f"{est} (camera)", {"wall": 0.0, "cpu": 0.0, "photons": 0, "runs": 0})
-        t["wall"] += r["wall"]
-        t["cpu"] += r["cpu"]
-        t["photons"] += r["photons"]
-        t["runs"] += 1
+        add_timing(timing, f"{est} (camera)", r)
         c = r["result"].cameras["cam"]
         if c.block_counts is None:
             print(f"  {est}: no block counts")
@@ -640,10 +644,11 @@ def main() -> None:
     print("refusals / failures:")
     for r in out["refusals"]:
         print(f"  {r[0]} {r[1]}: {r[2]}")
-    print("time per estimator (compile excluded): runs, wall s, CPU s, photons or paths, CPU us per photon")
+    print("time per estimator (runs that compiled a kernel left out): runs, wall s, CPU s, photons or paths, "
+          "CPU us per photon, runs left out")
     for est, t in timing.items():
         print(f"  {est:>26}: {t['runs']:3d} {t['wall']:8.1f} {t['cpu']:8.1f} {t['photons']:12d} "
-              f"{1e6 * t['cpu'] / max(t['photons'], 1):8.2f}")
+              f"{1e6 * t['cpu'] / max(t['photons'], 1):8.2f} {t['compiled']:3d}")
     if args.json:
         Path(args.json).write_text(json.dumps({k: v for k, v in out.items()}, default=str))
 
