@@ -638,8 +638,8 @@ def main() -> None:
     z_stats("camera totals", out["camera_total"])
     z_stats("camera bands", out["camera_band"])
     for est in ("bidirectional", "path_fluorescence"):
-        sub = [x for x in out["total"] if x[2] == est]
-        z_stats(f"totals {est[:13]}", sub)
+        z_stats(f"totals {est[:13]}", [x for x in out["total"] if x[2] == est])
+        z_stats(f"bands {est[:13]}", [x for x in out["band"] if x[2] == est])
     print(f"NaN: {out.get('nan', [])}")
     print("refusals / failures:")
     for r in out["refusals"]:
