@@ -538,6 +538,7 @@ def camera_report(label: str, raw: dict, k: int, args, out: dict, timing: dict) 
     f = fwd_run["result"].cameras["cam"]
     fb, f_se = camera_blocks(f)
     print(f"  forward {fwd_run['photons']} photons, {int(f.counts.sum())} through the lens")
+    images = {}
     for j, est in enumerate(args.camera_estimators):
         r = run_one(raw, est, 5000 + 1000 * k + 17 * (j + 1) + args.seed, args.budget, 10**9)
         if "error" in r:
@@ -553,6 +554,7 @@ def camera_report(label: str, raw: dict, k: int, args, out: dict, timing: dict) 
             print(f"  {est}: NaN in the image!")
             out.setdefault("nan", []).append((label, est))
             continue
+        images[est] = c
         ok = fb >= 150
         zb = (c.block_counts[ok] - fb[ok] / f.launched_photons) / np.hypot(c.block_counts_stderr[ok], f_se[ok])
         out["camera_block"].extend((float(z), label, est) for z in zb)
@@ -573,6 +575,17 @@ def camera_report(label: str, raw: dict, k: int, args, out: dict, timing: dict) 
         out["camera_band"].extend((float(z), label, est) for z in zband)
         cells.append(f"bands {okb.sum()} worst {zband[np.argmax(np.abs(zband))] if zband.size else math.nan:+.2f}")
         print("  ".join(cells))
+    if "light_tracing" in images and "bidirectional" in images:
+        a, b = images["light_tracing"], images["bidirectional"]
+        lit = a.block_counts > 0.05 * a.block_counts.max()
+        se = np.hypot(a.block_counts_stderr, b.block_counts_stderr)
+        lit &= se > 0
+        zlb = (b.block_counts - a.block_counts)[lit] / se[lit]
+        out["camera_lt_bid"].extend((float(z), label, "bid-lt block") for z in zlb)
+        if zlb.size:
+            print(f"  bidirectional vs light_tracing: {lit.sum()} lit blocks, "
+                  f"worst {zlb[np.argmax(np.abs(zlb))]:+.2f}, "
+                  f"spread {zlb.std():.2f}")
 
 
 # ---------------------------------------------------------------------------------------------- summary
@@ -613,7 +626,7 @@ def main() -> None:
           f"NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', '-')} load {os.getloadavg()}", flush=True)
     out: dict[str, list] = {k: [] for k in ("total", "band", "all_light", "bid_path", "bid_path_band", "ledger",
                                             "forced_nee",
-                                            "camera_block", "camera_total", "camera_band", "refusals")}
+                                            "camera_block", "camera_total", "camera_band", "camera_lt_bid", "refusals")}
     timing: dict[str, dict] = {}
     t_start = time.perf_counter()
     only = None if args.only is None else {int(x) for x in args.only.split(",")}
@@ -637,6 +650,7 @@ def main() -> None:
     z_stats("camera 8x8 blocks", out["camera_block"])
     z_stats("camera totals", out["camera_total"])
     z_stats("camera bands", out["camera_band"])
+    z_stats("camera bid vs lt blocks", out["camera_lt_bid"])
     for est in ("bidirectional", "path_fluorescence"):
         z_stats(f"totals {est[:13]}", [x for x in out["total"] if x[2] == est])
         z_stats(f"bands {est[:13]}", [x for x in out["band"] if x[2] == est])
