@@ -17,7 +17,11 @@ and each estimator's wall and CPU time.
 
 A comparison is made only where forward saw enough photons for a normal error (``--min-counts``, 25 by default,
 for a band total; the same for each band): a detector forward barely sees is reported as "low" rather than as a
-z-score that could not be normal.
+z-score that could not be normal. Likewise an estimate of the other estimators whose relative error exceeds
+1/sqrt(min-counts) (an effective sample of fewer than 25 hits: path_fluorescence's light side follows the emission
+analog at lambda_m, so a narrow cone may get a handful of hits or none, and then an error of 0) is listed as
+"under-sampled" with its z, apart from the z distribution. An estimate that is wrong with a small error bar --
+the failure a user cannot see -- stays in it.
 
 ``--cameras N`` adds N camera scenes (forward against light_tracing and bidirectional): z of every 8 x 8 pixel
 block with >= 150 forward photons, of the image totals (photons, fluorescence, energy fraction) and of each band
@@ -329,16 +333,28 @@ def zscore(a: float, sa: float, b: float, sb: float) -> float:
     return (a - b) / s
 
 
+def sampled(value: np.ndarray | float, stderr: np.ndarray | float, min_counts: int) -> np.ndarray:
+    """Whether an estimate rests on enough samples for a normal error: a relative error of at most
+    1/sqrt(min_counts), the relative error of a count of ``min_counts`` (a weighted estimate's effective sample
+    size is 1/relative error^2 for independent, equally weighted hits). An estimate with few hits is reported as
+    under-sampled, not as a z-score: its sample error is unreliable (0 where no hit came), though the estimator
+    says so by its own relative error."""
+    v, e = np.asarray(value, dtype=float), np.asarray(stderr, dtype=float)
+    return (v > 0) & (e <= np.abs(v) / math.sqrt(min_counts))
+
+
 def compare_detectors(fwd, others: dict[str, Any], n_fwd: int, min_counts: int, step_nm: float,
                       out: dict) -> list[str]:
-    """Lines of the per-detector comparison; z-scores appended to ``out`` ("total", "band" lists)."""
+    """Lines of the per-detector comparison; z-scores appended to ``out`` ("total", "band" lists; estimates with
+    too few samples, by forward's count or the other estimator's relative error, to "undersampled")."""
     lines = []
     for name, f in fwd.detectors.items():
         counts = f.fluorescence_total * n_fwd
         cells = [f"{name:>16} fwd {f.fluorescence_total:.4g}±{f.fluorescence_total_stderr:.2g} ({counts:.0f} ph)"]
         fb, fs = bands(f.fluorescence_photons_per_nm, f.fluorescence_photons_per_nm_stderr, step_nm)
         fcount = fb * n_fwd
-        keep = (fb >= 0.01 * max(fb.sum(), 1e-300)) & (fcount >= min_counts)
+        held = fb >= 0.01 * max(fb.sum(), 1e-300)
+        keep = held & (fcount >= min_counts)
         est_b = {}
         for est, res in others.items():
             d = res.detectors.get(name) if res is not None else None
@@ -356,13 +372,23 @@ def compare_detectors(fwd, others: dict[str, Any], n_fwd: int, min_counts: int, 
                 continue
             z = zscore(d.fluorescence_total, d.fluorescence_total_stderr, f.fluorescence_total,
                        f.fluorescence_total_stderr)
-            out["total"].append((z, name, est))
-            zb = (bb - fb)[keep] / np.hypot(fs, bs)[keep]
+            if sampled(d.fluorescence_total, d.fluorescence_total_stderr, min_counts):
+                out["total"].append((z, name, est))
+                tag = ""
+            else:
+                out["undersampled"].append((z, name, f"{est} total"))
+                tag = "(under-sampled)"
+            ok = keep & sampled(bb, bs, min_counts)
+            for x in ((bb - fb) / np.hypot(fs, bs))[keep & ~ok]:
+                out["undersampled"].append((float(x), name, f"{est} band"))
+            zb = (bb - fb)[ok] / np.hypot(fs, bs)[ok]
             zb = zb[np.isfinite(zb)]
             out["band"].extend((float(x), name, est) for x in zb)
             worst = float(zb[np.argmax(np.abs(zb))]) if zb.size else math.nan
-            cells.append(f"{est[:4]} z {z:+.2f} band {worst:+.2f}/{zb.size}")
-            if est == "bidirectional" and f.total * n_fwd >= min_counts:
+            cells.append(f"{est[:4]} z {z:+.2f}{tag} band {worst:+.2f}/{zb.size}"
+                         + (f" ({int((keep & ~ok).sum())} under-sampled)" if (keep & ~ok).any() else ""))
+            if est == "bidirectional" and f.total * n_fwd >= min_counts and sampled(d.total, d.total_stderr,
+                                                                                     min_counts):
                 za = zscore(d.total, d.total_stderr, f.total, f.total_stderr)
                 out["all_light"].append((za, name, est))
                 cells.append(f"all {za:+.2f}")
@@ -371,14 +397,20 @@ def compare_detectors(fwd, others: dict[str, Any], n_fwd: int, min_counts: int, 
             if b.fluorescence_total > 0 or p.fluorescence_total > 0:
                 z = zscore(b.fluorescence_total, b.fluorescence_total_stderr, p.fluorescence_total,
                            p.fluorescence_total_stderr)
+                both = (sampled(b.fluorescence_total, b.fluorescence_total_stderr, min_counts)
+                        and sampled(p.fluorescence_total, p.fluorescence_total_stderr, min_counts))
                 if math.isfinite(z):
-                    out["bid_path"].append((z, name, "bid-path"))
-                    cells.append(f"bid-path {z:+.2f}")
-                held = (bb >= 0.01 * max(bb.sum(), 1e-300)) & (np.hypot(bs, ps) > 0)
-                zbp = (bb - pb)[held] / np.hypot(bs, ps)[held]
+                    out["bid_path" if both else "undersampled"].append((z, name, "bid-path total"))
+                    cells.append(f"bid-path {z:+.2f}" + ("" if both else "(under-sampled)"))
+                held_b = bb >= 0.01 * max(bb.sum(), 1e-300)
+                ok = held_b & sampled(bb, bs, min_counts) & sampled(pb, ps, min_counts)
+                for x in ((bb - pb) / np.hypot(bs, ps))[held_b & ~ok]:
+                    if math.isfinite(x):
+                        out["undersampled"].append((float(x), name, "bid-path band"))
+                zbp = (bb - pb)[ok] / np.hypot(bs, ps)[ok]
                 if zbp.size:
                     out["bid_path_band"].extend((float(x), name, "bid-path band") for x in zbp)
-                    cells.append(f"band {zbp[np.argmax(np.abs(zbp))]:+.2f}")
+                    cells.append(f"band {zbp[np.argmax(np.abs(zbp))]:+.2f}/{zbp.size}")
         lines.append("  ".join(cells))
     return lines
 
@@ -624,9 +656,9 @@ def main() -> None:
     args.camera_estimators = [e for e in args.camera_estimators.split(",") if e]
     print(f"# bench/agreement.py seed {args.seed} scenes {args.scenes} budget {args.budget} s "
           f"NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', '-')} load {os.getloadavg()}", flush=True)
-    out: dict[str, list] = {k: [] for k in ("total", "band", "all_light", "bid_path", "bid_path_band", "ledger",
-                                            "forced_nee",
-                                            "camera_block", "camera_total", "camera_band", "camera_lt_bid", "refusals")}
+    out: dict[str, list] = {k: [] for k in (
+        "total", "band", "all_light", "bid_path", "bid_path_band", "ledger", "forced_nee", "camera_block",
+        "camera_total", "camera_band", "camera_lt_bid", "undersampled", "refusals")}
     timing: dict[str, dict] = {}
     t_start = time.perf_counter()
     only = None if args.only is None else {int(x) for x in args.only.split(",")}
@@ -654,6 +686,7 @@ def main() -> None:
     for est in ("bidirectional", "path_fluorescence"):
         z_stats(f"totals {est[:13]}", [x for x in out["total"] if x[2] == est])
         z_stats(f"bands {est[:13]}", [x for x in out["band"] if x[2] == est])
+    z_stats("under-sampled (info)", out["undersampled"])
     print(f"NaN: {out.get('nan', [])}")
     print("refusals / failures:")
     for r in out["refusals"]:
