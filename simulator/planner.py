@@ -199,6 +199,10 @@ def nee_policy(scene: Scene, ki: KernelInputs) -> list[tuple[bool, str]]:
     (:data:`NEE_ETENDUE_FRACTION`)."""
     out = []
     for k, det in enumerate(scene.face_detectors):
+        if det.axis is not None:
+            # NEE's connections accept the cone about the face normal; the walk's escapes test the tilted cone
+            out.append((False, "tilted collection axis (axis): forward escapes only"))
+            continue
         area = aperture_area_cm2(scene, ki, k)
         if not math.isfinite(area):
             out.append((False, "the whole face of a slab has no finite area to sample: forward escapes only"))

@@ -1309,9 +1309,8 @@ class Scene(StrictModel):
             if d.view is not None:
                 raise ValueError(f"detectors.{i}.view: not supported by estimator 'bidirectional' (its connections "
                                  "do not trace the field window); use estimator 'forward'")
-            if d.axis is not None:
-                raise ValueError(f"detectors.{i}.axis: not supported by estimator 'bidirectional' (its connections "
-                                 "accept the cone about the face normal); use estimator 'forward'")
+            # a tilted collection axis (detectors.N.axis) runs without NEE: forward escapes only
+            # (simulator.planner.nee_policy)
         m = self.medium
         for name, on in (("raman", m.raman is not False), ("solvent_scattering", m.solvent_scattering)):
             if on:

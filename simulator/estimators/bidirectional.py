@@ -163,7 +163,9 @@ def nee_geometry(scene, ki: KernelInputs, nee: Sequence[bool] | None = None) -> 
         row[kb.G_N_WALL] = ki.n_wall
         row[kb.G_WALLS] = 1.0 if ki.has_walls else 0.0
         cut = aperture_area_cm2(scene, ki, k)
-        row[kb.G_ON] = 1.0 if use and cut > 0 and math.isfinite(cut) else 0.0
+        # never for a tilted collection axis (its cone is not about the face normal, which NEE's region assumes)
+        tilted = bool(np.any(ki.det_axis[k] != 0.0))
+        row[kb.G_ON] = 1.0 if use and cut > 0 and math.isfinite(cut) and not tilted else 0.0
         # the largest Snell invariant inside the acceptance cone, k_c = n_out sin(theta_c), reaches
         # rho(k_c) = h k_c / sqrt(n_m^2 - k_c^2) + t_wall k_c / sqrt(n_w^2 - k_c^2) sideways
         k_c = float(ki.n_out[face]) * math.sqrt(max(0.0, 1.0 - float(ki.det_cos_min[k]) ** 2))

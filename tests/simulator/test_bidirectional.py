@@ -280,8 +280,6 @@ def test_bidirectional_agrees_with_forward_large():
         {"kind": "camera", "name": "cam", "position_cm": [0, 0, 5], "look_at_cm": [0, 0, 0], "fov_deg": 30,
          "pixels": [8, 8]}]}, "geometry kind 'slab'"),
     ({"detectors": [{"name": "side", "face": "+y", "view": {"window_cm": [0.2, 0.2]}}]}, "detectors.0.view"),
-    ({"detectors": [{"name": "side", "face": "+y", "acceptance_half_angle_deg": 10.0,
-                     "axis": {"tilt_deg": 30.0, "toward": "+x"}}]}, "detectors.0.axis"),
     ({"detectors": [{"name": "side", "face": "+y", "time_gate_ns": {"start": 0, "stop": 2, "step": 0.1}}]},
      "detectors.0.time_gate_ns"),
     ({"medium": {"solvent": "water", "raman": True, "scattering_per_cm": 1.0}, "geometry": {
