@@ -29,7 +29,8 @@ with >= 200 forward photons. ``--camera-estimators`` lists the estimators compar
 (default light_tracing,bidirectional; add path_fluorescence once it renders cameras: a scene it refuses is
 reported as refused). ``--edge`` runs the edge scenes a demanding user makes (a detector on the entry face, a
 beam entering through the wall's edge, a 0.05 cm aperture with a 5 degree cone, total internal reflection, a dye
-with zero quantum yield, a clear medium, an index-matched slab with slides), reporting refusals.
+with zero quantum yield, a clear medium, an index-matched slab with slides, a front-face detector with a tilted
+axis), reporting refusals.
 
 ``--dump DIR`` writes each scene as JSON per estimator with the photons it ran (no time budget), so that any
 line reproduces exactly: ``fluorosim run DIR/scene_K_ESTIMATOR.json`` (or ``simulate(json.load(...))``).
@@ -287,6 +288,11 @@ def edge_scenes() -> dict[str, dict]:
     sc = _edge_base()
     sc["source"] = {"kind": "beam", "radius_cm": 0.59, "wavelength_nm": 450.0}
     out["beam as wide as the face"] = sc
+    sc = _edge_base()
+    sc["detectors"] = [{"name": "front30", "face": "-x", "aperture_radius_cm": 0.4, "acceptance_half_angle_deg": 15.0,
+                        "axis": {"tilt_deg": 30.0, "toward": "+y"}},
+                       {"name": "side", "face": "+y", "aperture_radius_cm": 0.3, "acceptance_half_angle_deg": 20.0}]
+    out["front-face detector, axis tilted 30 deg"] = sc
     return out
 
 
