@@ -305,7 +305,9 @@ def run_one(raw: dict, estimator: str, seed: int, budget_s: float, cap: int) -> 
     try:
         res = simulate(sc, threads=1)
     except Exception as exc:  # noqa: BLE001 -- a refusal or a crash is a finding to report
-        return {"error": f"{type(exc).__name__}: {str(exc).splitlines()[0][:300]}"}
+        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+        why = next((ln for ln in lines if "error," in ln), lines[-1] if lines else "")
+        return {"error": f"{type(exc).__name__}: {why[:300]}"}
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     # a run that compiled a kernel is left out of the timing (its CPU time holds the compilation)
     timed = res.provenance.compile_s < 0.05
@@ -349,6 +351,7 @@ def sampled(value: np.ndarray | float, stderr: np.ndarray | float, min_counts: i
     return (v > 0) & (e <= np.abs(v) / math.sqrt(min_counts))
 
 
+@np.errstate(divide="ignore", invalid="ignore")
 def compare_detectors(fwd, others: dict[str, Any], n_fwd: int, min_counts: int, step_nm: float,
                       out: dict) -> list[str]:
     """Lines of the per-detector comparison; z-scores appended to ``out`` ("total", "band" lists; estimates with
