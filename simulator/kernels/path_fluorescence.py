@@ -408,7 +408,7 @@ def _excite_and_follow(ki, p, d, wx, weight, state, hits, n_hits, work):
     ``weight`` n e (fluorophore i in proportion to its term) and followed at lambda_m to the detectors. A
     collision is reached with the analog walk's probability (the walk goes on where the analog one scatters) and
     E[n e 1(c kept)] = e, so the expectation is the analog absorption's, but every walk emits: an analog
-    absorption made this part of the light side a rare event at low dye absorption (one path in ~1e4 carrying
+    absorption made this part of the light side a rare event at low dye absorption (one path in 1e4-5e4 carrying
     ~40% of a narrow-cone detector's light and the typical run's error bar far too small:
     tests/simulator/test_path_light_side.py, docs/estimators.md "Agreement on scenes not in the tests").
     """

@@ -3,7 +3,8 @@
 Excitation scattered once on the beam and again near it (within the tube, or after a wall reflection) is followed
 from the light side by a walk at lambda_x. When that walk's emission was an analog absorption, a dilute dye made
 it a rare event: in a scattering cuvette (mu_s 6 cm^-1) with 5e-7 M dye and a narrow-cone detector, one
-light-side path in ~1e4 carried a weight of ~0.6 and about 40% of the detector's light, so a typical run of
+light-side path in ~1e4 carried a weight of ~0.6 and about 40% of the detector's light (6 of 8 runs of 20 000
+paths had one), so a typical run of
 20 000 paths (seeds 7 and 8 below) saw none of them and reported 8.0e-5 +- 3.3e-6 where bidirectional gives
 1.32e-4 (z = -11), and the others reported errors of 45%. The walk now scores the emission at every collision
 (one collision kept by reservoir sampling, weighted by their number): every walk emits, and the estimate agrees.
