@@ -34,8 +34,10 @@ import json
 import math
 import os
 import platform
+import threading
 import time
 import typing
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -104,11 +106,33 @@ class Quality:
     """Camera width x height."""
     samples_per_pixel: int = 2
     """Camera paths per pixel (and band) of the scenery (floor, backdrop, dim light) in Figure 2."""
+    render: dict[tuple[str, float], tuple[int, int]] | None = None
+    """Per Figure 2 image, ``(dye, concentration_M) -> (light-traced photons, scenery samples_per_pixel)``: budgets
+    sized from the measured error per photon and per camera path (:data:`STANDARD_RENDER`); None: a tenth of the
+    scene's photons (``LIGHT_TRACING_PHOTON_FRACTION``) and ``samples_per_pixel`` for every image."""
 
 
+FIGURE2_ERROR_TARGET = 0.045
+"""What the standard quality's render budgets are sized for: each Figure 2 image's ``median_relative_error_lit``, and
+the scenery's alone (floor, backdrop, glass), at most this (the issue's 5 %, less a tenth). The figures are those
+of fixed seeds: a run on any machine gives them to every digit."""
+STANDARD_RENDER = {
+    # light-traced photons: 1e6 at 0.06 M, where the glow alone reaches 0.018 (EGFP; its whole image's lit set is
+    # the glow) and 0.032 (mCherry; its lit set is mostly scenery) at 1e6, against 0.0075 and 0.011 at the 1e7 of
+    # before (measured, bench/reproduce_cost.py); 1e6 at 6e-5 M as before, for the fluorescence-only row of
+    # Figure 2 (the glow alone: 0.22 and 0.16), though the whole images there hardly depend on it (scenery).
+    # Scenery paths per pixel and band: 16 x (error at 16 / FIGURE2_ERROR_TARGET)^2, rounded up, from the errors
+    # the earlier standard run measured at 16 (whole image 0.040 mCherry 0.06 M, 0.0374 EGFP 6e-5 M, 0.0425 mCherry
+    # 6e-5 M; EGFP 0.06 M's scenery alone about 0.043, estimated from 4 paths per pixel and band).
+    ("egfp", 0.06): (1_000_000, 15),
+    ("mcherry", 0.06): (1_000_000, 13),
+    ("egfp", 6e-5): (1_000_000, 12),
+    ("mcherry", 6e-5): (1_000_000, 15),
+}
+"""The standard quality's Figure 2 budgets (:attr:`Quality.render`), sized for :data:`FIGURE2_ERROR_TARGET`."""
 QUALITIES = {
     "quick": Quality("quick", 10_000_000, 1_000_000, (60, 128), 4),
-    "standard": Quality("standard", 100_000_000, 10_000_000, (240, 512), 16),
+    "standard": Quality("standard", 100_000_000, 10_000_000, (240, 512), 16, STANDARD_RENDER),
     "reference": Quality("reference", 1_000_000_000, 100_000_000, (320, 600), 64),
 }
 TEST_QUALITY = Quality("test", 4_000, 2_000, (10, 22), 2)
@@ -122,7 +146,12 @@ class Case:
     dye: str
     concentration_M: float
     scene: dict
+    """The scene of the face detectors (Figure 3, the checks, the energy test); with the forward estimator, also
+    the camera's."""
     main: bool
+    render: dict | None = None
+    """Figure 2's scene of this case, when it is a separate one (the light-tracing and bidirectional estimators:
+    the camera with the scenery, no face detectors); None: ``scene`` carries the camera, if any."""
 
     @property
     def label(self) -> str:
@@ -228,11 +257,12 @@ def _tail_absorption(tail: dict, concentration_M: float) -> dict:
 
 def scene_for(dye: str, concentration_M: float, photons: int, seed: int, *, pixels: tuple[int, int] | None,
               estimator: str = "forward", max_fluorescence_events: int | None = 1, tail: bool = True,
-              samples_per_pixel: int | None = None) -> dict:
+              samples_per_pixel: int | None = None, faces: bool = True) -> dict:
     """The scene of one cuvette: ``dye`` at ``concentration_M`` in the scattering solution.
 
     ``pixels`` None leaves the camera out (it needs the forward estimator); ``samples_per_pixel`` adds the
-    scenery (:func:`scenery`) to a scene with the camera. With ``tail``, the dye's extinction
+    scenery (:func:`scenery`) to a scene with the camera; ``faces`` False leaves the face detectors out (a
+    Figure 2 scene of its own: the camera only). With ``tail``, the dye's extinction
     beyond its measured range (:func:`extinction_tail`) is added as background absorption: with at most one
     fluorescence event per photon (``max_fluorescence_events`` 1, the default here) a re-absorbed fluorescence
     photon is lost whether the dye or the background absorbs it, and the excitation lines lie inside the measured
@@ -250,7 +280,7 @@ def scene_for(dye: str, concentration_M: float, photons: int, seed: int, *, pixe
         {"name": "side", "face": "+y", "aperture_radius_cm": SIDE_APERTURE_CM},
         {"name": "side_face", "face": "+y"},
         {"name": "front", "face": "-x"},
-    ]
+    ] if faces else []
     if pixels is not None:
         detectors.append(camera(pixels))
     extra = {}
@@ -273,9 +303,11 @@ def scene_for(dye: str, concentration_M: float, photons: int, seed: int, *, pixe
 
 
 LIGHT_TRACING_PHOTON_FRACTION = 0.1
-"""With estimator "light_tracing", the Figure 2 scenes run this fraction of the quality's photons (a light-traced
-photon of the dilute cuvette costs about 16x a forward one: one connection per camera at each of its ~130
-vertices), in ``LIGHT_TRACING_CHUNKS`` chunks (at least ``LIGHT_TRACING_CHUNK_PHOTONS`` photons each)."""
+"""With estimator "light_tracing" and a quality without render budgets (:attr:`Quality.render`), the Figure 2
+scenes run this fraction of the quality's photons (a light-traced photon of the dilute cuvette costs about 16x a
+forward one: one connection per camera at each of its ~130 vertices), in ``LIGHT_TRACING_CHUNKS`` chunks (at least
+``LIGHT_TRACING_CHUNK_PHOTONS`` photons each). The face detectors of those cases run the same number of photons
+(their own scene)."""
 LIGHT_TRACING_CHUNK_PHOTONS = 4096
 LIGHT_TRACING_CHUNKS = 64
 """Chunks of a light-traced Figure 2 scene: enough for the per-pixel errors from the spread of the per-chunk images
@@ -283,6 +315,8 @@ LIGHT_TRACING_CHUNKS = 64
 standard) whose moments are added per chunk: at standard, chunks of 4 096 photons spent about 0.6 CPU s per chunk
 on it (measured: 262 144 photons of EGFP 0.06 M in 64, 16 and 4 chunks took 41.1, 11.6 and 3.7 CPU s with the same
 glow error, docs/camera.md)."""
+RENDER_SEED_OFFSET = 1000
+"""A separate Figure 2 scene's seed is its case's plus this (its own random streams, not the face detectors')."""
 DEFAULT_ESTIMATOR = "light_tracing"
 """The estimator of Figure 2's scenes when none is given (the CLI's ``--estimator`` default): light tracing renders
 the glow with a median relative error of its lit pixels far below the forward camera's at the same CPU time."""
@@ -294,15 +328,27 @@ def light_tracing_chunk_photons(photons: int) -> int:
     return max(LIGHT_TRACING_CHUNK_PHOTONS, -(-int(photons) // LIGHT_TRACING_CHUNKS))
 
 
+def render_budget(quality: Quality, dye: str, concentration_M: float) -> tuple[int, int]:
+    """Light-traced photons and scenery samples_per_pixel of the Figure 2 image of ``dye`` at ``concentration_M``:
+    the quality's budget (:attr:`Quality.render`), else a tenth of the case's photons (at least two chunks) and the
+    quality's ``samples_per_pixel``."""
+    if quality.render is not None and (dye, concentration_M) in quality.render:
+        photons, spp = quality.render[(dye, concentration_M)]
+        return int(photons), int(spp)
+    photons = quality.photons_main if concentration_M == MAIN_CONCENTRATION_M else quality.photons_series
+    return max(2 * LIGHT_TRACING_CHUNK_PHOTONS, int(photons * LIGHT_TRACING_PHOTON_FRACTION)), quality.samples_per_pixel
+
+
 def build_cases(quality: Quality, estimator: str = DEFAULT_ESTIMATOR,
                 concentrations: tuple[float, ...] = CONCENTRATIONS_M) -> list[Case]:
     """The scenes: per dye, the 0.06 mol/L cuvette (camera included with the forward estimator) and the series.
 
-    With ``estimator`` "light_tracing" the two concentrations of Figure 2 (0.06 M and ``RENDER_DILUTE_M``) are
-    light-traced scenes with the camera (their face detectors are the same walk's forward counts, of
-    ``LIGHT_TRACING_PHOTON_FRACTION`` of the photons), and the other concentrations forward scenes without it;
-    "bidirectional" the same, its MIS for the camera and the face detectors, and the other concentrations
-    bidirectional scenes without the camera.
+    With ``estimator`` "light_tracing" the two concentrations of Figure 2 (0.06 M and ``RENDER_DILUTE_M``) get a
+    Figure 2 scene of their own (``Case.render``): light tracing to the camera, with the scenery, no face
+    detectors, with the budgets of :func:`render_budget`; every case's face detectors are a forward scene without
+    the camera (at the Figure 2 concentrations of as many photons as the light-traced walk had before the split:
+    a tenth of the quality's). "bidirectional" the same, its MIS for the camera, and every face-detector scene
+    bidirectional.
     """
     if estimator not in estimators():
         raise ValueError(f"estimator must be one of {list(estimators())} (got {estimator!r})")
@@ -312,34 +358,83 @@ def build_cases(quality: Quality, estimator: str = DEFAULT_ESTIMATOR,
         for c in concentrations:
             main = c == MAIN_CONCENTRATION_M
             photons = quality.photons_main if main else quality.photons_series
+            render = None
             if estimator in ("light_tracing", "bidirectional"):
-                render = c in (MAIN_CONCENTRATION_M, RENDER_DILUTE_M)
-                # light tracing needs a camera: its other scenes run forward; bidirectional runs them all
-                scene = scene_for(dye, c, max(2 * LIGHT_TRACING_CHUNK_PHOTONS,
-                                              int(photons * LIGHT_TRACING_PHOTON_FRACTION)) if render else photons,
-                                  seed, pixels=quality.pixels if render else None,
-                                  estimator=estimator if render or estimator == "bidirectional" else "forward",
-                                  samples_per_pixel=quality.samples_per_pixel)
-                if render:
-                    scene["chunk_photons"] = light_tracing_chunk_photons(scene["photons"])
+                in_figure2 = c in (MAIN_CONCENTRATION_M, RENDER_DILUTE_M)
+                # light tracing needs a camera: the face detectors run forward; bidirectional runs them all
+                faces_estimator = "bidirectional" if estimator == "bidirectional" else "forward"
+                if in_figure2:
+                    n, spp = render_budget(quality, dye, c)
+                    render = scene_for(dye, c, n, seed + RENDER_SEED_OFFSET, pixels=quality.pixels,
+                                       estimator=estimator, samples_per_pixel=spp, faces=False)
+                    render["chunk_photons"] = light_tracing_chunk_photons(n)
+                    photons = max(2 * LIGHT_TRACING_CHUNK_PHOTONS, int(photons * LIGHT_TRACING_PHOTON_FRACTION))
+                scene = scene_for(dye, c, photons, seed, pixels=None, estimator=faces_estimator)
             else:
                 pixels = quality.pixels if estimator == "forward" else None
                 in_figure2 = c in (MAIN_CONCENTRATION_M, RENDER_DILUTE_M)
                 scene = scene_for(dye, c, photons, seed, pixels=pixels, estimator=estimator,
                                   samples_per_pixel=quality.samples_per_pixel if in_figure2 else None)
-            cases.append(Case(dye, c, scene, main))
+            cases.append(Case(dye, c, scene, main, render))
             seed += 1
     return cases
 
 
-def run_cases(cases: list[Case], *, threads: int | None = None, progress=None) -> list:
-    """Simulate every case (``progress(case_index, n_cases, label)`` before each); returns the results in order."""
-    results = []
-    for i, case in enumerate(cases):
-        if progress is not None:
-            progress(i, len(cases), case.label)
-        results.append(simulate(case.scene, threads=threads))
-    return results
+@dataclass
+class CaseResult:
+    """The simulations of one case: its face detectors' (``result``) and, where separate, its Figure 2 image's."""
+
+    result: typing.Any
+    render: typing.Any = None
+
+    @property
+    def camera_result(self) -> typing.Any:
+        """The result holding the case's camera (the Figure 2 scene's, else ``result``)."""
+        return self.render if self.render is not None else self.result
+
+
+RUN_LANES = 2
+"""Scenes simulated at once by :func:`run_cases` (each on the run's ``threads`` threads): a light-traced scene adds
+its per-chunk images to their moments in one thread, and meanwhile a second scene keeps the other core busy."""
+
+
+def run_cases(cases: list[Case], *, threads: int | None = None, progress=None,
+              lanes: int | None = None) -> list[CaseResult]:
+    """Simulate every case's scenes; returns one :class:`CaseResult` per case, in order.
+
+    ``lanes`` scenes run at once (default :data:`RUN_LANES`, 1 with ``threads`` 1), each on ``threads`` threads,
+    the costliest first (the Figure 2 scenes, then the face detectors' in the order of the cases); each result is
+    the same as alone (a scene's result depends on its seed only). ``progress(i, n, label)`` before each scene (i
+    counts the scenes started, n all of them; called from the lanes' threads, one at a time).
+    """
+    jobs = [(i, "render", case.render) for i, case in enumerate(cases) if case.render is not None]
+    jobs += [(i, "result", case.scene) for i, case in enumerate(cases)]
+    out: list[dict] = [{} for _ in cases]
+    n_lanes = max(1, min(lanes or (1 if threads == 1 else RUN_LANES), len(jobs)))
+    lock = threading.Lock()
+    started = iter(range(len(jobs)))
+
+    def one(job: tuple[int, str, dict]) -> None:
+        i, kind, scene = job
+        with lock:
+            k = next(started)
+            if progress is not None:
+                progress(k, len(jobs), cases[i].label + (" (Figure 2)" if kind == "render" else ""))
+        out[i][kind] = simulate(scene, threads=threads)
+
+    if n_lanes == 1:
+        for job in jobs:
+            one(job)
+    else:
+        with ThreadPoolExecutor(max_workers=n_lanes, thread_name_prefix="fluorosim-case") as pool:
+            for f in [pool.submit(one, job) for job in jobs]:
+                f.result()
+    return [CaseResult(o["result"], o.get("render")) for o in out]
+
+
+def _case_results(results: list) -> list[CaseResult]:
+    """``results`` as :class:`CaseResult` (plain simulation results: cases without a separate Figure 2 scene)."""
+    return [r if isinstance(r, CaseResult) else CaseResult(r) for r in results]
 
 
 # ---------------------------------------------------------------------------------------------- outputs
@@ -396,9 +491,20 @@ def _agreement(result, detector: str) -> dict | None:
     return None
 
 
-def _case_summary(case: Case, result) -> dict:
+RENDER_CHECK_PREFIX = "Figure 2 scene: "
+"""Prefix of the checks (and notes) of a case's separate Figure 2 scene in its summary and report."""
+
+
+def _case_summary(case: Case, cr: CaseResult) -> dict:
+    result, render = cr.result, cr.render
     scene = load_scene(case.scene)
     energy = [c.model_dump() for c in result.checks.energy]
+    runs = [result.checks]
+    notes = list(result.checks.notes)
+    if render is not None:
+        energy += [{**c.model_dump(), "name": RENDER_CHECK_PREFIX + c.name} for c in render.checks.energy]
+        runs.append(render.checks)
+        notes += [RENDER_CHECK_PREFIX + n for n in render.checks.notes]
     out = {
         "dye": case.dye,
         "label": DYES[case.dye]["label"],
@@ -415,14 +521,21 @@ def _case_summary(case: Case, result) -> dict:
         "energy_ledger": result.energy_ledger,
         "energy_checks": energy,
         "energy_passed": all(c["verdict"] != "failed" for c in energy),
-        "checks": {"passed": result.checks.passed, "assessable": result.checks.assessable,
-                   "failed": result.checks.failed, "not_assessable": result.checks.not_assessable,
+        "checks": {"passed": all(k.passed for k in runs), "assessable": sum(k.assessable for k in runs),
+                   "failed": sum(k.failed for k in runs), "not_assessable": sum(k.not_assessable for k in runs),
                    "version": result.checks.version},
         "spectral_checks": [s.model_dump() for s in result.checks.spectral],
-        "check_notes": result.checks.notes,
+        "check_notes": notes,
         "fluorescence_emitted_per_photon": result.fluorophores[scene.medium.fluorophores[0].name].emitted,
         "detectors": {},
-        "warnings": result.warnings,
+        # the case's separate Figure 2 scene (light tracing or bidirectional), or None: its camera is below
+        "render": None if render is None or case.render is None else {
+            "estimator": case.render["estimator"], "photons": render.provenance.photons,
+            "seed": render.provenance.seed, "elapsed_s": render.elapsed_s,
+            "scene_sha256": render.provenance.scene_sha256,
+            "chunks": -(-render.provenance.photons // case.render["chunk_photons"]),
+            "samples_per_pixel": case.render["scenery"]["samples_per_pixel"]},
+        "warnings": list(dict.fromkeys([*result.warnings, *(render.warnings if render is not None else [])])),
     }
     paths = _path_lengths(scene, result)
     for name, det in result.detectors.items():
@@ -433,7 +546,8 @@ def _case_summary(case: Case, result) -> dict:
             "effective_path_length": paths[name],
         }
     out["camera"] = None  # scenes without a camera (light tracing renders only Figure 2's)
-    for k, (name, cam) in enumerate(result.cameras.items()):
+    cam_result = cr.camera_result
+    for k, (name, cam) in enumerate(cam_result.cameras.items()):
         if cam.median_relative_error_lit is None and cam.estimator is None:
             y, y_se = forward_luminance_error(cam, scene, lower_scene(scene), k)
             lit_error = median_relative_error_lit(y, y_se)
@@ -453,7 +567,7 @@ def _case_summary(case: Case, result) -> dict:
             # the whole image's figure above (glow plus scenery), and the glow's own
             out["camera"]["scenery_samples_per_pixel"] = cam.scenery_samples_per_pixel
             out["camera"]["glow_median_relative_error_lit"] = cam.glow_median_relative_error_lit
-            out["camera"]["scenery_work"] = {k: v for k, v in result.work.items() if k.startswith("camera_path")}
+            out["camera"]["scenery_work"] = {k: v for k, v in cam_result.work.items() if k.startswith("camera_path")}
     return out
 
 
@@ -477,7 +591,7 @@ def _figure2(path: Path, cases: list[Case], results: list) -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    by_key = {(c.dye, c.concentration_M): r for c, r in zip(cases, results, strict=False)}
+    by_key = {(c.dye, c.concentration_M): r.camera_result for c, r in zip(cases, _case_results(results), strict=False)}
     rows = [(MAIN_CONCENTRATION_M, "xyz", "all light"), (RENDER_DILUTE_M, "xyz", "all light"),
             (RENDER_DILUTE_M, "fluorescence_xyz", "fluorescence only (emission filter)")]
     rows = [r for r in rows if all((d, r[0]) in by_key for d in DYES)]
@@ -534,7 +648,7 @@ def _figure3(path: Path, cases: list[Case], results: list) -> None:
     fig, axes = plt.subplots(2, len(DYES), figsize=(5.2 * len(DYES), 7.0), squeeze=False, sharex="col")
     cmap = plt.get_cmap("viridis")
     for j, dye in enumerate(DYES):
-        dye_cases = [(c, r) for c, r in zip(cases, results, strict=False) if c.dye == dye]
+        dye_cases = [(c, r.result) for c, r in zip(cases, _case_results(results), strict=False) if c.dye == dye]
         scene = load_scene(dye_cases[0][0].scene)
         wl = scene.spectral_grid.centres_nm
         em = scene.medium.fluorophores[0].emission.at(wl, outside=0.0)
@@ -601,6 +715,20 @@ def _agreement_table(summary: dict, dye: str, detector: str) -> list[str]:
     return lines
 
 
+def _render_lines(summary: dict) -> list[str]:
+    """The report's paragraph on the separate Figure 2 scenes (none: an empty list)."""
+    renders = [c for c in summary["cases"] if c.get("render")]
+    if not renders:
+        return []
+    parts = [f"{c['label']} {c['concentration_M']:g} M: {c['render']['photons']:,} photons in "
+             f"{c['render']['chunks']} chunks, {c['render']['samples_per_pixel']} scenery paths per pixel and band, "
+             f"median_relative_error_lit {c['camera']['median_relative_error_lit']:.4f} (glow alone "
+             f"{c['camera']['glow_median_relative_error_lit']:.4f})" for c in renders]
+    return [("Figure 2's images are scenes of their own (estimator `" + renders[0]["render"]["estimator"]
+             + "`, the camera and the scenery, no face detectors); the face detectors of those cases are the "
+             "photon counts given per scene in `summary.json` (`cases[].photons`). " + "; ".join(parts) + "."), ""]
+
+
 def _report(summary: dict) -> str:
     q = summary["quality"]
     lines = [
@@ -612,6 +740,7 @@ def _report(summary: dict) -> str:
         f"other scene; camera {q['pixels'][0]} x {q['pixels'][1]} pixels. Estimator `{summary['estimator']}`. "
         f"Wall time {summary['wall_time_s']:.1f} s on {summary['machine']['threads']} numba thread(s)."),
         "",
+        *_render_lines(summary),
         "## Setup",
         "",
     ]
@@ -630,7 +759,8 @@ def _report(summary: dict) -> str:
     for c in summary["cases"]:
         cells = []
         for prefix in prefixes:
-            hit = [k["value"] for k in c["energy_checks"] if k["name"].startswith(prefix)]
+            hit = [k["value"] for k in c["energy_checks"]
+                   if k["name"].removeprefix(RENDER_CHECK_PREFIX).startswith(prefix)]
             cells.append(f"{hit[0]:.6g}" if hit else "–")
         lines.append(f"| {c['label']} {c['concentration_M']:g} M | " + " | ".join(cells)
                      + f" | {'yes' if c['energy_passed'] else 'NO'} |")
@@ -691,6 +821,7 @@ def write_outputs(out_dir: str | Path, cases: list[Case], results: list, *, qual
     """Write figure2.png, figure3.png, summary.json and report.md into ``out_dir``; returns the summary."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    results = _case_results(results)
     case_summaries = [_case_summary(c, r) for c, r in zip(cases, results, strict=False)]
     figure2 = _figure2(out / "figure2.png", cases, results)
     _figure3(out / "figure3.png", cases, results)
@@ -705,7 +836,13 @@ def write_outputs(out_dir: str | Path, cases: list[Case], results: list, *, qual
     summary = {
         "paper": PAPER,
         "quality": {"name": quality.name, "photons_main": quality.photons_main,
-                    "photons_series": quality.photons_series, "pixels": list(quality.pixels)},
+                    "photons_series": quality.photons_series, "pixels": list(quality.pixels),
+                    "samples_per_pixel": quality.samples_per_pixel,
+                    # Figure 2's budgets per image, where the quality sizes them (else None)
+                    "render": None if quality.render is None else [
+                        {"dye": d, "concentration_M": c, "photons": n, "samples_per_pixel": spp}
+                        for (d, c), (n, spp) in quality.render.items()],
+                    "figure2_error_target": FIGURE2_ERROR_TARGET if quality.render is not None else None},
         "estimator": estimator,
         "wall_time_s": wall_time_s,
         # CPU seconds of this process (all its threads), and the machine's 1-minute load average at the start and

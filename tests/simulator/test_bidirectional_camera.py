@@ -291,13 +291,17 @@ def test_scenery_with_bidirectional():
 
 @pytest.mark.slow
 def test_reproduce_renders_figure2_with_bidirectional(tmp_path):
-    """``--estimator bidirectional`` at the test quality (about 15 s): the Figure 2 scenes carry the camera and
-    every scene runs bidirectional; summary.json records each rendered camera's estimator and
-    median_relative_error_lit, and Figure 2 has its three rows."""
+    """``--estimator bidirectional`` at the test quality (about 15 s): the Figure 2 images are scenes of their own
+    (the camera and the scenery) and every scene runs bidirectional; summary.json records each rendered camera's
+    estimator and median_relative_error_lit, and Figure 2 has its three rows."""
     for case in A.build_cases(A.TEST_QUALITY, estimator="bidirectional"):
         render = case.concentration_M in (A.MAIN_CONCENTRATION_M, A.RENDER_DILUTE_M)
         assert case.scene["estimator"] == "bidirectional"
-        assert any(d.get("kind") == "camera" for d in case.scene["detectors"]) == render
+        assert not any(d.get("kind") == "camera" for d in case.scene["detectors"])
+        assert (case.render is not None) == render
+        if render:
+            assert case.render["estimator"] == "bidirectional"
+            assert [d.get("kind") for d in case.render["detectors"]] == ["camera"]
     result = CliRunner().invoke(app, ["reproduce", "abdellah2017", "--out", str(tmp_path), "--test-quality",
                                       "--threads", "1", "--estimator", "bidirectional"])
     assert result.exit_code == 0, result.output

@@ -136,21 +136,64 @@ def test_light_tracing_renders_figure2(run):
     cases = A.build_cases(A.TEST_QUALITY)
     for case in cases:
         render = case.concentration_M in (A.MAIN_CONCENTRATION_M, A.RENDER_DILUTE_M)
-        assert case.scene["estimator"] == ("light_tracing" if render else "forward")
-        assert any(d.get("kind") == "camera" for d in case.scene["detectors"]) == render
+        # the face detectors: a forward scene without the camera; Figure 2: a scene of its own, camera only
+        assert case.scene["estimator"] == "forward"
+        assert [d["name"] for d in case.scene["detectors"]] == ["side", "side_face", "front"]
+        assert (case.render is not None) == render
         if render:
-            assert case.scene["scenery"]["band_allocation"] == "cie"
-            assert case.scene["chunk_photons"] == A.light_tracing_chunk_photons(case.scene["photons"])
+            assert case.render["estimator"] == "light_tracing"
+            assert [d.get("kind") for d in case.render["detectors"]] == ["camera"]
+            assert case.render["scenery"]["band_allocation"] == "cie"
+            assert case.render["chunk_photons"] == A.light_tracing_chunk_photons(case.render["photons"])
+            assert case.render["seed"] == case.scene["seed"] + A.RENDER_SEED_OFFSET
+            assert (case.render["photons"], case.render["scenery"]["samples_per_pixel"]) == A.render_budget(
+                A.TEST_QUALITY, case.dye, case.concentration_M)
     out, result = run
     assert result.exit_code == 0, result.output
     s = json.loads((out / "summary.json").read_text())
     cams = [c["camera"] for c in s["cases"] if c["camera"] is not None]
     assert len(cams) == 2 * len(A.DYES) and all(c["estimator"] == "light_tracing" for c in cams)
+    for c in s["cases"]:
+        assert (c["render"] is not None) == (c["camera"] is not None)
+        if c["render"] is not None:
+            assert c["render"]["estimator"] == "light_tracing" and c["camera"]["photons"] == c["render"]["photons"]
+            # the Figure 2 scene's own checks are the case's too (its camera's energy bound among them)
+            names = [e["name"] for e in c["energy_checks"]]
+            assert A.RENDER_CHECK_PREFIX + "camera 'camera': detected energy <= emitted energy" in names
+            assert "photon ledger closes" in names and A.RENDER_CHECK_PREFIX + "photon ledger closes" in names
     assert all(c["median_relative_error_lit"] is not None and c["median_relative_error_lit"] > 0 for c in cams)
     assert all(0 < c["lit_pixels"] <= c["pixels"][0] * c["pixels"][1] for c in cams)
     assert all(c["long_side_pixels"] == max(A.TEST_QUALITY.pixels) for c in cams)
     assert len(s["figure2"]["rows"]) == 3 and "note" not in s["figure2"]
     assert all(set(r["median_relative_error_lit"]) == set(A.DYES) for r in s["figure2"]["rows"])
+
+
+def test_render_budgets():
+    """The standard quality sizes each Figure 2 image's light-traced photons and scenery paths (all four images);
+    a quality without budgets takes a tenth of the case's photons and its samples_per_pixel."""
+    std = A.QUALITIES["standard"]
+    assert std.render is not None
+    assert set(std.render) == {(d, c) for d in A.DYES for c in (A.MAIN_CONCENTRATION_M, A.RENDER_DILUTE_M)}
+    for (dye, c), (photons, spp) in std.render.items():
+        assert A.render_budget(std, dye, c) == (photons, spp)
+        assert photons >= A.LIGHT_TRACING_CHUNKS * A.LIGHT_TRACING_CHUNK_PHOTONS and 2 <= spp
+    quick = A.QUALITIES["quick"]
+    assert A.render_budget(quick, "egfp", 0.06) == (1_000_000, quick.samples_per_pixel)
+    assert A.render_budget(quick, "egfp", 6e-5) == (100_000, quick.samples_per_pixel)
+    assert A.render_budget(A.TEST_QUALITY, "egfp", 0.06) == (2 * A.LIGHT_TRACING_CHUNK_PHOTONS, 2)
+
+
+def test_lanes_give_the_results_of_one_lane():
+    """Two scenes at a time (``run_cases``' lanes) change nothing: every result is the one lane's, bit for bit."""
+    cases = A.build_cases(A.TEST_QUALITY, concentrations=(A.MAIN_CONCENTRATION_M, 6e-3))[:2]
+    one = A.run_cases(cases, threads=1, lanes=1)
+    two = A.run_cases(cases, threads=1, lanes=2)
+    for a, b in zip(one, two, strict=True):
+        assert a.result.reproducible_json() == b.result.reproducible_json()
+        assert (a.render is None) == (b.render is None)
+        if a.render is not None:
+            assert a.render.reproducible_json() == b.render.reproducible_json()
+            assert np.array_equal(a.render.cameras["camera"].xyz, b.render.cameras["camera"].xyz)
 
 
 def test_light_tracing_chunks():
