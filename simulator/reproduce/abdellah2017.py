@@ -309,12 +309,13 @@ forward one: one connection per camera at each of its ~130 vertices), in ``LIGHT
 ``LIGHT_TRACING_CHUNK_PHOTONS`` photons each). The face detectors of those cases run the same number of photons
 (their own scene)."""
 LIGHT_TRACING_CHUNK_PHOTONS = 4096
-LIGHT_TRACING_CHUNKS = 64
+LIGHT_TRACING_CHUNKS = 32
 """Chunks of a light-traced Figure 2 scene: enough for the per-pixel errors from the spread of the per-chunk images
-(63 degrees of freedom), and no more, since each chunk carries a whole image (2 x 240 x 512 x 21 floats at
-standard) whose moments are added per chunk: at standard, chunks of 4 096 photons spent about 0.6 CPU s per chunk
-on it (measured: 262 144 photons of EGFP 0.06 M in 64, 16 and 4 chunks took 41.1, 11.6 and 3.7 CPU s with the same
-glow error, docs/camera.md)."""
+(31 degrees of freedom: the median over pixels of an error estimated so is low by about 1 %, since the median of
+sqrt(chi^2_31 / 31) is 0.989), and no more, since each chunk carries a whole image (2 x 240 x 512 x 21 floats at
+standard) whose moments are added per chunk, in one thread: at standard about 0.43 CPU s per chunk (64 chunks of
+a 1e6-photon scene: 27.6 of its 34.7 CPU s of light tracing, EGFP 0.06 M, bench/reproduce_cost.py; earlier,
+262 144 photons in 64, 16 and 4 chunks took 41.1, 11.6 and 3.7 CPU s with the same glow error, docs/camera.md)."""
 RENDER_SEED_OFFSET = 1000
 """A separate Figure 2 scene's seed is its case's plus this (its own random streams, not the face detectors')."""
 DEFAULT_ESTIMATOR = "light_tracing"

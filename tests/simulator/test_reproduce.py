@@ -197,8 +197,10 @@ def test_lanes_give_the_results_of_one_lane():
 
 
 def test_light_tracing_chunks():
-    # 64 chunks at standard (1e7 and 1e6 light-traced photons), never under 4 096 photons
-    assert A.light_tracing_chunk_photons(10_000_000) == 156_250
+    # 32 chunks at standard (1e6 light-traced photons per image), never under 4 096 photons
+    assert A.LIGHT_TRACING_CHUNKS == 32
+    assert A.light_tracing_chunk_photons(1_000_000) == 31_250
+    assert A.light_tracing_chunk_photons(10_000_000) == 312_500
     assert A.light_tracing_chunk_photons(100_000) == A.LIGHT_TRACING_CHUNK_PHOTONS
     assert -(-10_000_000 // A.light_tracing_chunk_photons(10_000_000)) == A.LIGHT_TRACING_CHUNKS
 
