@@ -14,6 +14,11 @@ luminance and variance (``OUT.npz``) for ``predict``.
 and SPP paths per pixel and band, from the variances saved (the beam's variance scales as 1 / photons, the
 scenery's as 1 / paths; the lit set is that of the saved means).
 
+``MOMENTS=loop`` (render): light tracing's per-chunk image moments with ``_accumulate`` replaced by in-place adds of
+the rows in order (the same sums bit for bit: ``((total + r0) + r1) ...``; ``np.add.accumulate`` along the first axis
+of the concatenated rows is the slow part), to measure what that change in simulator/estimators/light_tracing.py
+would save.
+
 ``forward DYE CONC PHOTONS``: CPU seconds per photon of the forward scene without the camera (the face detectors'
 spectra), 1 thread, and the fluorescence counts per face detector.
 """
@@ -69,6 +74,8 @@ def render(dye: str, conc: float, photons: int, spp: int, threads: int, out: str
         return add_img(camera, radiance, radiance_stderr, y, y_stderr, n, beam_rel)
 
     cp.run_camera_paths, lt.LightTally.add_chunks, cp.add_scenery_image = timed_cp, timed_add, capture
+    if os.environ.get("MOMENTS") == "loop":
+        lt._accumulate = _accumulate_in_place
     # compile or load first (a tiny scene of the same kind)
     warm = A.scene_for(dye, conc, 8192, 1, pixels=(8, 8), estimator="light_tracing", samples_per_pixel=2)
     warm["chunk_photons"] = 4096
@@ -82,6 +89,7 @@ def render(dye: str, conc: float, photons: int, spp: int, threads: int, out: str
     det = {k: round(v.fluorescence_total * r.provenance.photons) for k, v in r.detectors.items()}
     print(json.dumps({
         "mode": "render", "label": f"{dye} {conc:g}", "photons": photons, "faces": faces,
+        "moments": os.environ.get("MOMENTS", "accumulate"),
         "chunks": -(-photons // scene["chunk_photons"]), "spp": spp, "pixels": list(pixels), "threads": threads,
         "cpu_s": round(cpu, 2), "wall_s": round(wall, 2),
         "light_tracing_cpu_s": round(cpu - clock["scenery_cpu_s"], 2),
@@ -91,6 +99,11 @@ def render(dye: str, conc: float, photons: int, spp: int, threads: int, out: str
         "scenery_median_relative_error_lit": median_relative_error_lit(captured["y_scen"],
                                                                        np.sqrt(captured["var_scen"])),
         "fluorescence_counts": det, "load": [l0, _load()]}), flush=True)
+
+
+def _accumulate_in_place(total: np.ndarray, rows: np.ndarray) -> None:
+    for r in rows:
+        total += r
 
 
 def predict(path: str, photons: int, spp: int) -> dict:

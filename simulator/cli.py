@@ -411,7 +411,8 @@ def reproduce(
     quality: Annotated[str, typer.Option(help="quick (minutes), standard or reference: photons per scene.")] = "quick",
     estimator: Annotated[str, typer.Option(help="The Figure 2 scenes' estimator (light_tracing; forward: every "
                                                 "scene forward, the cameras too).")] = "light_tracing",
-    threads: Annotated[int | None, typer.Option(help="Numba threads (default: all cores); the result does not "
+    threads: Annotated[int | None, typer.Option(help="Numba threads (default: all cores) of each of the two "
+                                                "scenes run at once (one at a time with 1); the result does not "
                                                 "depend on it.")] = None,
     test_quality: Annotated[bool, typer.Option(hidden=True, help="Tiny photon counts (the test suite).")] = False,
 ) -> None:

@@ -399,6 +399,11 @@ RUN_LANES = 2
 its per-chunk images to their moments in one thread, and meanwhile a second scene keeps the other core busy."""
 
 
+def run_lanes(threads: int | None) -> int:
+    """Scenes :func:`run_cases` runs at once by default: :data:`RUN_LANES`, one with ``threads`` 1."""
+    return 1 if threads == 1 else RUN_LANES
+
+
 def run_cases(cases: list[Case], *, threads: int | None = None, progress=None,
               lanes: int | None = None) -> list[CaseResult]:
     """Simulate every case's scenes; returns one :class:`CaseResult` per case, in order.
@@ -411,7 +416,7 @@ def run_cases(cases: list[Case], *, threads: int | None = None, progress=None,
     jobs = [(i, "render", case.render) for i, case in enumerate(cases) if case.render is not None]
     jobs += [(i, "result", case.scene) for i, case in enumerate(cases)]
     out: list[dict] = [{} for _ in cases]
-    n_lanes = max(1, min(lanes or (1 if threads == 1 else RUN_LANES), len(jobs)))
+    n_lanes = max(1, min(run_lanes(threads) if lanes is None else lanes, len(jobs)))
     lock = threading.Lock()
     started = iter(range(len(jobs)))
 
@@ -721,10 +726,14 @@ def _render_lines(summary: dict) -> list[str]:
     renders = [c for c in summary["cases"] if c.get("render")]
     if not renders:
         return []
+
+    def f(v: float | None) -> str:
+        return "–" if v is None else f"{v:.4f}"
+
     parts = [f"{c['label']} {c['concentration_M']:g} M: {c['render']['photons']:,} photons in "
              f"{c['render']['chunks']} chunks, {c['render']['samples_per_pixel']} scenery paths per pixel and band, "
-             f"median_relative_error_lit {c['camera']['median_relative_error_lit']:.4f} (glow alone "
-             f"{c['camera']['glow_median_relative_error_lit']:.4f})" for c in renders]
+             f"median_relative_error_lit {f(c['camera']['median_relative_error_lit'])} (glow alone "
+             f"{f(c['camera'].get('glow_median_relative_error_lit'))})" for c in renders]
     return [("Figure 2's images are scenes of their own (estimator `" + renders[0]["render"]["estimator"]
              + "`, the camera and the scenery, no face detectors); the face detectors of those cases are the "
              "photon counts given per scene in `summary.json` (`cases[].photons`). " + "; ".join(parts) + "."), ""]
@@ -739,7 +748,9 @@ def _report(summary: dict) -> str:
         "",
         (f"Quality `{q['name']}`: {q['photons_main']:,} photons per 0.06 M scene, {q['photons_series']:,} per "
         f"other scene; camera {q['pixels'][0]} x {q['pixels'][1]} pixels. Estimator `{summary['estimator']}`. "
-        f"Wall time {summary['wall_time_s']:.1f} s on {summary['machine']['threads']} numba thread(s)."),
+        f"Wall time {summary['wall_time_s']:.1f} s, {summary['machine'].get('lanes') or 1} scene(s) at a time on "
+        f"{summary['machine']['threads']} numba thread(s) each; CPU time "
+        + (f"{summary['cpu_time_s']:.1f} s." if summary.get("cpu_time_s") is not None else "not recorded.")),
         "",
         *_render_lines(summary),
         "## Setup",
@@ -818,7 +829,7 @@ def _report(summary: dict) -> str:
 
 def write_outputs(out_dir: str | Path, cases: list[Case], results: list, *, quality: Quality, estimator: str,
                   wall_time_s: float, threads: int, cpu_time_s: float | None = None,
-                  load_average: list[float] | None = None) -> dict:
+                  load_average: list[float] | None = None, lanes: int | None = None) -> dict:
     """Write figure2.png, figure3.png, summary.json and report.md into ``out_dir``; returns the summary."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -850,7 +861,8 @@ def write_outputs(out_dir: str | Path, cases: list[Case], results: list, *, qual
         # the end: the wall time of a shared machine says little without them
         "cpu_time_s": cpu_time_s,
         "load_average": load_average,
-        "machine": {"threads": threads, "processor": platform.processor() or platform.machine(),
+        # threads: of each scene; lanes: scenes run at once (run_cases)
+        "machine": {"threads": threads, "lanes": lanes, "processor": platform.processor() or platform.machine(),
                     "python": platform.python_version()},
         "setup": [
             (f"cuvettes: {INNER_SIZE_CM[0]:g} x {INNER_SIZE_CM[1]:g} x {INNER_SIZE_CM[2]:g} cm of liquid, glass walls "
@@ -907,9 +919,10 @@ def reproduce(out_dir: str | Path = "abdellah2017", quality: str | Quality = "qu
     estimator : str
         The Figure 2 scenes' ``estimator`` (:data:`DEFAULT_ESTIMATOR`; :func:`build_cases`).
     threads : int, optional
-        Numba threads (default: all); results do not depend on it.
+        Numba threads (default: all) of each scene; :func:`run_lanes` scenes run at once. Results do not depend
+        on it.
     progress : callable, optional
-        ``progress(case_index, n_cases, label)``.
+        ``progress(scene_index, n_scenes, label)`` before each scene (:func:`run_cases`).
     """
     import numba
 
@@ -922,4 +935,5 @@ def reproduce(out_dir: str | Path = "abdellah2017", quality: str | Quality = "qu
     n_threads = threads or numba.get_num_threads()
     return write_outputs(out_dir, cases, results, quality=q, estimator=estimator,
                          wall_time_s=time.perf_counter() - t0, threads=n_threads,
-                         cpu_time_s=time.process_time() - c0, load_average=[load0, os.getloadavg()[0]])
+                         cpu_time_s=time.process_time() - c0, load_average=[load0, os.getloadavg()[0]],
+                         lanes=run_lanes(threads))
