@@ -735,8 +735,8 @@ def _render_lines(summary: dict) -> list[str]:
              f"median_relative_error_lit {f(c['camera']['median_relative_error_lit'])} (glow alone "
              f"{f(c['camera'].get('glow_median_relative_error_lit'))})" for c in renders]
     return [("Figure 2's images are scenes of their own (estimator `" + renders[0]["render"]["estimator"]
-             + "`, the camera and the scenery, no face detectors); the face detectors of those cases are the "
-             "photon counts given per scene in `summary.json` (`cases[].photons`). " + "; ".join(parts) + "."), ""]
+             + "`, the camera and the scenery, no face detectors); those cases' face detectors are scenes of their "
+             "own without the camera, of `cases[].photons` photons (summary.json). " + "; ".join(parts) + "."), ""]
 
 
 def _report(summary: dict) -> str:
