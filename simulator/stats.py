@@ -12,6 +12,18 @@ from __future__ import annotations
 import numpy as np
 
 
+def add_rows_in_order(total: np.ndarray, rows: np.ndarray) -> None:
+    """``total += rows.sum(axis=0)`` in place, adding the rows strictly in order, so that the rounding does not
+    depend on how the rows were batched (a sum over a batch would pair them differently).
+
+    The same sums as ``np.add.accumulate(np.concatenate((total[None], rows)), axis=0)[-1]`` bit for bit, without
+    its (rows + 1) x cells temporary: for camera images that copy was most of light tracing's per-chunk cost
+    (0.43 CPU s of a 240 x 512 x 21 image's moments per chunk, against 0.11 in place; docs/camera.md).
+    """
+    for r in rows:
+        total += r
+
+
 def binomial_stderr(counts: np.ndarray, n: int) -> np.ndarray:
     """Standard error of the fraction ``counts / n`` of independent Bernoulli trials."""
     p = np.asarray(counts, dtype=float) / n

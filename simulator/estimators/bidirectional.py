@@ -34,7 +34,7 @@ from ..lower import KernelInputs
 from ..planner import aperture_area_cm2, nee_policy
 from ..result import DetectorSpectrum
 from ..runners import PER_CHUNK, Runner
-from ..stats import mean_stderr
+from ..stats import add_rows_in_order, mean_stderr
 from ..stopping import StoppingRule
 from . import forward
 from .driver import MAX_BATCH_BYTES, Progress, run_kernel
@@ -47,11 +47,6 @@ a forward escape that NEE makes far more likely adds nearly nothing, and vice ve
 ROULETTE_TAU = 0.05
 """The connection roulette's threshold (:func:`simulator.kernels.bidirectional.roulette_survival`): a vertex whose
 least attenuation to a detector's inner plane is below this connects with probability (attenuation / tau)."""
-
-
-def _accumulate(total: np.ndarray, rows: np.ndarray) -> None:
-    """``total += rows.sum(axis=0)``, adding the rows strictly in order (rounding independent of the batching)."""
-    total[...] = np.add.accumulate(np.concatenate((total[None], rows)), axis=0)[-1]
 
 
 @dataclass
@@ -94,7 +89,7 @@ class BidirectionalTally(LightTally):
         for total, rows in ((self.det_w, raw[15]), (self.det_w2, raw[16]), (self.det_fluor_w, raw[17]),
                             (self.det_fluor_w2, raw[18]), (self.tot_sq, raw[19]), (self.by_emitter, raw[20]),
                             (self.mis, raw[21]), (self.cam_mis, raw[23])):
-            _accumulate(total, rows)
+            add_rows_in_order(total, rows)
         self.nee_work += raw[22].sum(axis=0)
         off = np.ones(self.n_detectors, dtype=bool) if self.nee_on is None else ~self.nee_on
         if off.any():

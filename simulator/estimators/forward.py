@@ -27,7 +27,7 @@ from ..kernels.transport import forward_kernel
 from ..lower import KernelInputs
 from ..result import LEDGER_KEYS, DetectorSpectrum, FluorophoreTally, FrequencyDomain
 from ..runners import Runner
-from ..stats import binomial_stderr, energy_fractions, mean_stderr
+from ..stats import add_rows_in_order, binomial_stderr, energy_fractions, mean_stderr
 from ..stopping import StoppingRule
 from ..timeresolved import convolve, frequency_domain, gaussian_irf, measured_irf
 from .driver import BATCH_SECONDS, MAX_BATCH_BYTES, Progress, run_photon_chunks, truncation_warnings
@@ -118,7 +118,7 @@ class Tally:
                 self.det_time += raw[14].sum(axis=0)
             float_rows.append((self.t_gated, raw[15]))
         for total, rows in float_rows:
-            total[:] = np.add.accumulate(np.concatenate((total[None, :], rows)), axis=0)[-1]
+            add_rows_in_order(total, rows)
         self.photons += int(np.sum(n_photons))
         self.chunks += int(launched.shape[0])
 

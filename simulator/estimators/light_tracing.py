@@ -12,8 +12,8 @@ of n_c photons, mean m = sum I_c / N and
 
 C the number of chunks. The luminance of a pixel (and so ``median_relative_error_lit``) gets its error the same
 way from its per-chunk luminance, which keeps the correlation between the bands a photon reaches.
-Per-chunk images are added in chunk order (``np.add.accumulate``), so the result does not depend on the batch
-size or the thread count.
+Per-chunk images are added in chunk order (:func:`simulator.stats.add_rows_in_order`), so the result does not
+depend on the batch size or the thread count.
 """
 
 from __future__ import annotations
@@ -27,14 +27,10 @@ from ..camera import camera_results_from_image, image_groupings
 from ..kernels.light_tracing import run_chunks
 from ..lower import KernelInputs
 from ..runners import Runner
+from ..stats import add_rows_in_order
 from ..stopping import StoppingRule
 from . import forward
 from .driver import Progress, run_photon_chunks
-
-
-def _accumulate(total: np.ndarray, rows: np.ndarray) -> None:
-    """``total += rows.sum(axis=0)``, adding the rows strictly in order (rounding independent of the batching)."""
-    total[...] = np.add.accumulate(np.concatenate((total[None], rows)), axis=0)[-1]
 
 
 @dataclass
@@ -55,9 +51,9 @@ class Grouping:
 
     def add(self, rows: np.ndarray, n: np.ndarray) -> None:
         part = self.reduce(rows)
-        _accumulate(self.total, part)
-        _accumulate(self.sq, part * part)
-        _accumulate(self.xn, part * n)
+        add_rows_in_order(self.total, part)
+        add_rows_in_order(self.sq, part * part)
+        add_rows_in_order(self.xn, part * n)
 
 
 @dataclass
@@ -82,9 +78,9 @@ class LightTally(forward.Tally):
         super().add_chunks(raw[:14], n_photons)
         rows = raw[14]
         n = np.asarray(n_photons, dtype=float)[:, None]
-        _accumulate(self.image, rows)
-        _accumulate(self.image_sq, rows * rows)
-        _accumulate(self.image_n, rows * n)
+        add_rows_in_order(self.image, rows)
+        add_rows_in_order(self.image_sq, rows * rows)
+        add_rows_in_order(self.image_n, rows * n)
         for g in self.groupings.values():
             g.add(rows, n)
         self.n_sq = float(np.add.accumulate(np.concatenate(([self.n_sq], n[:, 0] ** 2)))[-1])
