@@ -354,6 +354,14 @@ def luminance_code_weights(scene: Scene, ki: KernelInputs, cam, e0: float) -> np
     return (_energy_per_count(scene, ki, cam, e0) * ybar[None, :]).T
 
 
+def fluorescence_count_weights(scene: Scene, ki: KernelInputs, cam) -> tuple[np.ndarray, np.ndarray]:
+    """Per band of ``cam``: the weight of one fluorescence count in its pixel's luminance
+    (:func:`luminance_code_weights`) and in the camera's energy (mean launched photon energies), as
+    :func:`image_groupings` weighs them."""
+    e0 = mean_launched_energy(ki)
+    return luminance_code_weights(scene, ki, cam, e0)[:, 1], _energy_per_count(scene, ki, cam, e0)[1]
+
+
 def image_groupings(scene: Scene, ki: KernelInputs) -> dict:
     """Linear reductions of a batch of per-chunk images (rows of codes ``2 * cell + fluoresced``, all cameras):
     ``name -> (reduce(rows) -> (chunks, groups), groups)`` for ``"luminance"`` (per pixel, all cameras, in

@@ -758,6 +758,10 @@ AnyDetector = Annotated[
 """A face spectrometer (``kind`` "face", the default when ``kind`` is absent) or a camera (``kind`` "camera")."""
 
 
+PATH_CAMERA_MIN_PER_PIXEL = 2
+"""Fewest paths from each pixel of a camera with estimator ``path_fluorescence`` (its standard error needs two)."""
+
+
 # ---------------------------------------------------------------------------------------------- scenery
 MAX_SCENERY_RECTANGLES = 16
 """Largest number of surfaces plus area lights of a scene's ``scenery``."""
@@ -1042,9 +1046,9 @@ class Scene(StrictModel):
             raise ValueError("scenery: only cameras see it; give at least one camera (kind 'camera')")
         if self.geometry.kind != "cuvette":
             raise ValueError("scenery: needs geometry kind 'cuvette' (a slab is infinite and hides the scenery)")
-        if self.estimator not in ("forward", "light_tracing", "bidirectional"):
+        if self.estimator not in ("forward", "light_tracing", "bidirectional", "path_fluorescence"):
             raise ValueError(f"scenery: not rendered with estimator '{self.estimator}'; use 'light_tracing', "
-                             "'bidirectional' or 'forward'")
+                             "'bidirectional', 'path_fluorescence' or 'forward'")
         m = self.medium
         for name, on in (("raman", m.raman is not False), ("solvent_scattering", m.solvent_scattering)):
             if on:
@@ -1282,9 +1286,8 @@ class Scene(StrictModel):
                 "'forward'"
             )
         if self.cameras:
-            raise ValueError("estimator 'path_fluorescence' does not render cameras (a pinhole-like lens is not "
-                             "reached by its light-side paths): use estimator 'forward' for camera images")
-        if not self.face_detectors:
+            self._check_path_cameras()
+        if not self.detectors:
             raise ValueError("estimator 'path_fluorescence' starts its paths at the detectors: give at least one")
         if self.geometry.kind == "slab":
             for i, d in enumerate(self.detectors):
@@ -1293,6 +1296,20 @@ class Scene(StrictModel):
                         f"detectors.{i}.aperture_radius_cm: required with estimator 'path_fluorescence' on a slab "
                         "(paths start on the aperture; a whole infinite face has no finite area)"
                     )
+
+    def _check_path_cameras(self) -> None:
+        """Cameras with estimator ``path_fluorescence`` (simulator/estimators/path_camera.py): a cuvette, and
+        enough photons for its paths from the pixels (half the photons, at least 2 per pixel)."""
+        if self.geometry.kind == "slab":
+            raise ValueError("estimator 'path_fluorescence' renders cameras through a cuvette's finite faces: "
+                             "geometry kind 'slab' has none (use geometry kind 'cuvette', or estimator 'forward')")
+        pixels = sum(c.pixels[0] * c.pixels[1] for c in self.cameras)
+        need = 2 * PATH_CAMERA_MIN_PER_PIXEL * pixels
+        if self.photons < need:
+            raise ValueError(
+                f"photons: estimator 'path_fluorescence' with cameras traces half its photons as paths from the "
+                f"pixels, at least {PATH_CAMERA_MIN_PER_PIXEL} per pixel: needs photons >= "
+                f"{2 * PATH_CAMERA_MIN_PER_PIXEL} x {pixels} pixels = {need} (got {self.photons})")
 
     def _check_bidirectional(self) -> None:
         """What estimator ``bidirectional`` runs (simulator/kernels/bidirectional.py): refused here, naming the

@@ -21,7 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from . import bidirectional, camera_paths, forward, light_tracing, path_fluorescence, raman_forced, weighted
+from . import bidirectional, camera_paths, forward, light_tracing, path_camera, raman_forced, weighted
 
 
 @dataclass(frozen=True)
@@ -38,8 +38,8 @@ class Estimator:
 ESTIMATORS: dict[tuple[str, str], Estimator] = {
     ("forward", "analog"): Estimator(forward.run, forward.result_fields, forward.detectors),
     ("forward", "weighted"): Estimator(weighted.run, weighted.result_fields, weighted.detectors),
-    ("path_fluorescence", "analog"): Estimator(path_fluorescence.run, path_fluorescence.result_fields,
-                                                     path_fluorescence.detectors),
+    ("path_fluorescence", "analog"): Estimator(path_camera.run, path_camera.result_fields_any,
+                                                     path_camera.detectors),
     ("light_tracing", "analog"): Estimator(light_tracing.run, light_tracing.result_fields, light_tracing.detectors),
     ("forward", "raman_forced"): Estimator(raman_forced.run, raman_forced.result_fields, raman_forced.detectors),
     ("bidirectional", "analog"): Estimator(bidirectional.run, bidirectional.result_fields, bidirectional.detectors),

@@ -309,12 +309,13 @@ def trace_camera_path(ki, si, state, p, d, kind, idx, w, work, nrm, y, scratch):
 
 
 @njit(**JIT)
-def _sample(ki, si, state, k, col, row, w, pw, p, d, nrm, y, scratch, work):
-    """One sample of pixel (``row``, ``col``) of camera ``k`` at grid bin ``w``: the radiance times the sample's
-    geometric factor (module docstring); ``pw`` is the pixel's a A / G."""
+def film_ray(ki, state, k, col, row, d):
+    """The chief ray of a film point uniform on pixel (``row``, ``col``) of camera ``k`` (its unit direction from
+    the lens centre in ``d``) and a lens point uniform on the disk: returns ``(inv, da, db)``, ``inv = 1 / sqrt(1
+    + x^2 + y^2)`` of the film point's image-plane coordinates and the lens point's offsets along the image's right
+    and up (cm)."""
     w_px = ki.cam_shape[k, 0]
     h_px = ki.cam_shape[k, 1]
-    c = ki.cam_pos[k]
     xs = (2.0 * (col + next_uniform(state)) / w_px - 1.0) * ki.cam_tan[k, 0]
     ys = (1.0 - 2.0 * (row + next_uniform(state)) / h_px) * ki.cam_tan[k, 1]
     r2 = xs * xs + ys * ys
@@ -322,6 +323,39 @@ def _sample(ki, si, state, k, col, row, w, pw, p, d, nrm, y, scratch, work):
     for a in range(3):
         d[a] = (ki.cam_axis[k, a] + xs * ki.cam_right[k, a] + ys * ki.cam_up[k, a]) * inv
     da, db = sample_disk(next_uniform(state), next_uniform(state), math.sqrt(ki.cam_lens_r2[k]))
+    return inv, da, db
+
+
+@njit(**JIT)
+def focus_factor(ki, k, p, d, t, n0, n1, n2, da, db, pw, inv):
+    """The sample's geometric factor (module docstring) for the focus point ``p = c + t d`` on a surface of unit
+    normal (n0, n1, n2) on the lens side, and the lens point (``da``, ``db``: :func:`film_ray`): ``pw`` times
+    cos(theta_p,l) cos(theta_l) |p - c|^2 / (|p - l|^2 cos(theta_p,c) (1 + x^2 + y^2)^(3/2)); 0 when ``p`` is not
+    seen from the lens point. On return ``d`` is the unit direction from the lens point to ``p``."""
+    c = ki.cam_pos[k]
+    cos_pc = -(d[0] * n0 + d[1] * n1 + d[2] * n2)
+    q0 = p[0] - (c[0] + da * ki.cam_right[k, 0] + db * ki.cam_up[k, 0])
+    q1 = p[1] - (c[1] + da * ki.cam_right[k, 1] + db * ki.cam_up[k, 1])
+    q2 = p[2] - (c[2] + da * ki.cam_right[k, 2] + db * ki.cam_up[k, 2])
+    ql2 = q0 * q0 + q1 * q1 + q2 * q2
+    ql = math.sqrt(ql2)
+    cos_pl = -(q0 * n0 + q1 * n1 + q2 * n2) / ql
+    if cos_pl <= 0.0 or cos_pc <= 0.0:
+        return 0.0  # p is not seen from this lens point
+    cos_l = (q0 * ki.cam_axis[k, 0] + q1 * ki.cam_axis[k, 1] + q2 * ki.cam_axis[k, 2]) / ql
+    geo = pw * cos_pl * cos_l * t * t / (ql2 * cos_pc) * inv ** 3
+    d[0] = q0 / ql
+    d[1] = q1 / ql
+    d[2] = q2 / ql
+    return geo
+
+
+@njit(**JIT)
+def _sample(ki, si, state, k, col, row, w, pw, p, d, nrm, y, scratch, work):
+    """One sample of pixel (``row``, ``col``) of camera ``k`` at grid bin ``w``: the radiance times the sample's
+    geometric factor (module docstring); ``pw`` is the pixel's a A / G."""
+    c = ki.cam_pos[k]
+    inv, da, db = film_ray(ki, state, k, col, row, d)
     work[CP_W_PATHS] += 1
     kind, idx, t = ambient_hit(ki, si, c, d, -1, True)
     if kind == HIT_NONE:
@@ -348,20 +382,9 @@ def _sample(ki, si, state, k, col, row, w, pw, p, d, nrm, y, scratch, work):
         n0 = sgn * si.rect_normal[idx, 0]
         n1 = sgn * si.rect_normal[idx, 1]
         n2 = sgn * si.rect_normal[idx, 2]
-    cos_pc = -(d[0] * n0 + d[1] * n1 + d[2] * n2)
-    q0 = p[0] - (c[0] + da * ki.cam_right[k, 0] + db * ki.cam_up[k, 0])
-    q1 = p[1] - (c[1] + da * ki.cam_right[k, 1] + db * ki.cam_up[k, 1])
-    q2 = p[2] - (c[2] + da * ki.cam_right[k, 2] + db * ki.cam_up[k, 2])
-    ql2 = q0 * q0 + q1 * q1 + q2 * q2
-    ql = math.sqrt(ql2)
-    cos_pl = -(q0 * n0 + q1 * n1 + q2 * n2) / ql
-    if cos_pl <= 0.0 or cos_pc <= 0.0:
-        return 0.0  # p is not seen from this lens point
-    cos_l = (q0 * ki.cam_axis[k, 0] + q1 * ki.cam_axis[k, 1] + q2 * ki.cam_axis[k, 2]) / ql
-    geo = pw * cos_pl * cos_l * t * t / (ql2 * cos_pc) * inv ** 3
-    d[0] = q0 / ql
-    d[1] = q1 / ql
-    d[2] = q2 / ql
+    geo = focus_factor(ki, k, p, d, t, n0, n1, n2, da, db, pw, inv)
+    if geo == 0.0:
+        return 0.0
     rad, events = trace_camera_path(ki, si, state, p, d, kind, idx, w, work, nrm, y, scratch)
     work[CP_W_EVENTS] += events
     return geo * rad

@@ -228,12 +228,13 @@ def project_to_pixel(lens, k, q0, q1, q2):
 
 @njit(**JIT)
 def connect_to_lenses(lens, box, cam_band, state, x, d_in, g, isotropic, mu_t, b, fluoresced, image, hbuf,
-                      nbuf):
+                      nbuf, weight=1.0):
     """Add the next-event contributions of a vertex at ``x`` to every camera's image (in place).
 
     ``d_in`` is the direction before a scattering (ignored when ``isotropic``: an emission), ``g`` the HG
     anisotropy, ``mu_t`` the medium's attenuation (cm^-1) and ``b`` the output bin at the photon's wavelength.
-    ``hbuf``/``nbuf`` are scratch arrays of 3 floats.
+    ``hbuf``/``nbuf`` are scratch arrays of 3 floats. ``weight``: the photon's weight (1 in light tracing; the
+    path estimator's light side carries expected emissions per launched photon).
     """
     nc = lens.shape[0]
     walls = box[B_WALLS] != 0.0
@@ -356,12 +357,13 @@ def connect_to_lenses(lens, box, cam_band, state, x, d_in, g, isotropic, mu_t, b
             jac = (-cos_lens / cos_a) / (n_med * n_med * cos_m * s_sum * ds)
             atten = math.exp(-mu_t * h_med / cos_m) if mu_t > 0.0 else 1.0
             c_val = phase * t_fresnel * atten * jac * lens_area
-            image[2 * (cell + cam_band[k, b]) + (1 if fluoresced else 0)] += c_val
+            image[2 * (cell + cam_band[k, b]) + (1 if fluoresced else 0)] += c_val * weight
 
 
 @njit(**JIT)
-def count_escape(lens, cam_band, p, d, b, fluoresced, image):
-    """The forward camera's count (weight 1) of a photon escaping at ``p`` along ``d`` (paths NEE does not make)."""
+def count_escape(lens, cam_band, p, d, b, fluoresced, image, weight=1.0):
+    """The forward camera's count (``weight``: 1 in light tracing) of a photon escaping at ``p`` along ``d`` (paths
+    NEE does not make)."""
     for k in range(lens.shape[0]):
         den = d[0] * lens[k, L_AXIS] + d[1] * lens[k, L_AXIS + 1] + d[2] * lens[k, L_AXIS + 2]
         if den >= 0.0:
@@ -381,7 +383,7 @@ def count_escape(lens, cam_band, p, d, b, fluoresced, image):
         cell = project_to_pixel(lens, k, q0, q1, q2)
         if cell < 0:
             continue
-        image[2 * (cell + cam_band[k, b]) + (1 if fluoresced else 0)] += 1.0
+        image[2 * (cell + cam_band[k, b]) + (1 if fluoresced else 0)] += weight
 
 
 @njit(**JIT)

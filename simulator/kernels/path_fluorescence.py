@@ -280,10 +280,58 @@ def _detected(ki, k, p, d, face):
 
 
 @njit(**JIT)
+def emission_factor(ki, wx, m):
+    """The emission density factor sum_i mu_a,i(lambda_x) QY_i f_i(m) (cm^-1) of excitation at wavelength index
+    ``wx`` into grid bin ``m``."""
+    nf = ki.quantum_yield.shape[0]
+    mu_t_x = ki.mu_t[wx]
+    emit = 0.0
+    for i in range(nf):
+        mu_ai = mu_t_x * (ki.interact_cdf[wx, 2 + i] - ki.interact_cdf[wx, 1 + i])
+        f_im = ki.emission_cdf[i, m] - (ki.emission_cdf[i, m - 1] if m > 0 else 0.0)
+        emit += mu_ai * ki.quantum_yield[i] * f_im
+    return emit
+
+
+@njit(**JIT)
+def adjoint_score(ki, p, d, region, m, wx, state, seg_p, seg_d, seg_len, seg_w, n_seg, tube, kept, x, work):
+    """The analog walk at lambda_m (bin ``m``) of a detector-side path from ``p``, ``d`` in ``region``: the
+    collision estimate sum over its collisions of phi_scat(lambda_x) / mu_t(lambda_m), on a reservoir subsample of
+    RESERVOIR collisions (module docstring); ``kept``, ``x`` scratch."""
+    mu_t_m = ki.mu_t[m]
+    p_s_m = ki.interact_cdf[m, 0]
+    g_m = ki.g[m]
+    # the walk at lambda_m keeps a uniform sample of RESERVOIR of its collisions (reservoir sampling); the
+    # fluence at lambda_x is estimated at those only, each weighted by collisions / sampled: an unbiased
+    # subsample of the collision estimator that costs one lambda_x walk per sampled collision, not per collision
+    collisions = 0
+    for _step in range(ki.max_interactions):
+        ev, region, _face = _fly(ki, p, d, region, mu_t_m, state, ki.max_interface_streak)
+        if ev != EV_COLLISION:
+            break
+        work[0] += 1
+        collisions += 1
+        slot = collisions - 1 if collisions <= RESERVOIR else int(next_uniform(state) * collisions)
+        if slot < RESERVOIR:
+            for a in range(3):
+                kept[slot, a] = p[a]
+        if not _scatter(d, p_s_m, g_m, state):
+            break
+    score = 0.0
+    n_kept = min(collisions, RESERVOIR)
+    for j in range(n_kept):
+        for a in range(3):
+            x[a] = kept[j, a]
+        score += _scattered_fluence(ki, x, wx, state, seg_p, seg_d, seg_len, seg_w, n_seg, tube)
+    if n_kept > 0:
+        score *= collisions / (n_kept * mu_t_m)
+    return score
+
+
+@njit(**JIT)
 def _adjoint_chunk(ki, k, state, n_paths, emission_pdf, emission_cdf_mix, etendue_factor, tube_cm, out_sum, out_sq,
                    out_tsq, work):
     """Detector-side paths of detector k: scattered-excitation fluorescence per bin (sums of contributions)."""
-    nf = ki.quantum_yield.shape[0]
     p = np.empty(3)
     d = np.empty(3)
     seg_p = np.empty((MAX_SEGMENTS, 3))
@@ -303,41 +351,11 @@ def _adjoint_chunk(ki, k, state, n_paths, emission_pdf, emission_cdf_mix, etendu
         if region < 0:
             continue
         n_seg = _sample_beam(ki, mu_t_x, state, seg_p, seg_d, seg_len, seg_w)
-        # emission density factor sum_i mu_a,i(lambda_x) QY_i f_i(m)
-        emit = 0.0
-        for i in range(nf):
-            mu_ai = mu_t_x * (ki.interact_cdf[wx, 2 + i] - ki.interact_cdf[wx, 1 + i])
-            f_im = ki.emission_cdf[i, m] - (ki.emission_cdf[i, m - 1] if m > 0 else 0.0)
-            emit += mu_ai * ki.quantum_yield[i] * f_im
+        emit = emission_factor(ki, wx, m)
         if emit <= 0.0:
             continue
-        mu_t_m = ki.mu_t[m]
-        p_s_m = ki.interact_cdf[m, 0]
-        g_m = ki.g[m]
-        # the walk at lambda_m keeps a uniform sample of RESERVOIR of its collisions (reservoir sampling); the
-        # fluence at lambda_x is estimated at those only, each weighted by collisions / sampled: an unbiased
-        # subsample of the collision estimator that costs one lambda_x walk per sampled collision, not per collision
-        collisions = 0
-        for _step in range(ki.max_interactions):
-            ev, region, _face = _fly(ki, p, d, region, mu_t_m, state, ki.max_interface_streak)
-            if ev != EV_COLLISION:
-                break
-            work[0] += 1
-            collisions += 1
-            slot = collisions - 1 if collisions <= RESERVOIR else int(next_uniform(state) * collisions)
-            if slot < RESERVOIR:
-                for a in range(3):
-                    kept[slot, a] = p[a]
-            if not _scatter(d, p_s_m, g_m, state):
-                break
-        score = 0.0
-        n_kept = min(collisions, RESERVOIR)
-        for j in range(n_kept):
-            for a in range(3):
-                x[a] = kept[j, a]
-            score += _scattered_fluence(ki, x, wx, state, seg_p, seg_d, seg_len, seg_w, n_seg, tube_cm[wx])
-        if n_kept > 0:
-            score *= collisions / (n_kept * mu_t_m)
+        score = adjoint_score(ki, p, d, region, m, wx, state, seg_p, seg_d, seg_len, seg_w, n_seg, tube_cm[wx], kept,
+                              x, work)
         c = etendue_factor * emit * score / pdf_m
         out_sum[m] += c
         out_sq[m] += c * c
@@ -398,12 +416,11 @@ def _line_distance(x, a, u):
 
 
 @njit(**JIT)
-def _excite_and_follow(ki, p, d, wx, weight, state, hits, n_hits, work):
-    """Excitation scattering at p (``weight`` includes the scattering probability), then an analog walk at lambda_x.
+def _excite_walk(ki, p, d, wx, state, work):
+    """Excitation scattering at p, then an analog walk at lambda_x until the photon is absorbed or escapes.
 
-    When a fluorophore absorbs, it emits (weight times its quantum yield) and the emission is followed at
-    lambda_m to the detectors; background absorption or escape ends the path.
-    """
+    Returns the fluorophore that absorbed it (p is then the absorption point), or -1 (background absorption,
+    escape, lost)."""
     nf = ki.quantum_yield.shape[0]
     mu_t_x = ki.mu_t[wx]
     p_s = ki.interact_cdf[wx, 0]
@@ -415,7 +432,7 @@ def _excite_and_follow(ki, p, d, wx, weight, state, hits, n_hits, work):
     for _step in range(ki.max_interactions):
         ev, region, _face = _fly(ki, p, d, region, mu_t_x, state, ki.max_interface_streak)
         if ev != EV_COLLISION:
-            return
+            return -1
         work[1] += 1
         u = next_uniform(state)
         if u < p_s:
@@ -424,13 +441,24 @@ def _excite_and_follow(ki, p, d, wx, weight, state, hits, n_hits, work):
             d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
             continue
         if u < ki.interact_cdf[wx, 1]:
-            return
+            return -1
         for i in range(nf):
             if u < ki.interact_cdf[wx, 2 + i]:
-                if ki.quantum_yield[i] > 0.0:
-                    _emit_and_follow(ki, p, i, weight * ki.quantum_yield[i], state, hits, n_hits, work)
-                return
-        return
+                return i
+        return -1
+    return -1
+
+
+@njit(**JIT)
+def _excite_and_follow(ki, p, d, wx, weight, state, hits, n_hits, work):
+    """Excitation scattering at p (``weight`` includes the scattering probability), then an analog walk at lambda_x.
+
+    When a fluorophore absorbs, it emits (weight times its quantum yield) and the emission is followed at
+    lambda_m to the detectors; background absorption or escape ends the path.
+    """
+    i = _excite_walk(ki, p, d, wx, state, work)
+    if i >= 0 and ki.quantum_yield[i] > 0.0:
+        _emit_and_follow(ki, p, i, weight * ki.quantum_yield[i], state, hits, n_hits, work)
 
 
 @njit(**JIT)
@@ -484,6 +512,82 @@ def _depth(mu, length, u):
 
 
 @njit(**JIT)
+def _ballistic_emission(ki, wx, mu_t_x, p_s_x, n_seg, seg_p, seg_d, seg_len, seg_w, prob, state, p):
+    """Light side (i): an emission point on the beam polyline (in ``p``) in proportion to mu_a,i T(s) QY_i.
+
+    Returns ``(total, scatter_total, i)``: the expected emissions per launched photon excited by the ballistic beam
+    (the emission's weight), the expected first scatterings on the beam, and the emitting fluorophore (-1: none).
+    """
+    nf = ki.quantum_yield.shape[0]
+    total = 0.0
+    scatter_total = 0.0
+    for j in range(n_seg):
+        interacting = seg_w[j] * -math.expm1(-mu_t_x * seg_len[j])
+        scatter_total += interacting * p_s_x
+        for i in range(nf):
+            prob[j, i] = interacting * (ki.interact_cdf[wx, 2 + i] - ki.interact_cdf[wx, 1 + i]) * \
+                ki.quantum_yield[i]
+            total += prob[j, i]
+    if total > 0.0:
+        jj, ii = _pick(prob, n_seg, nf, total, next_uniform(state))
+        t = _depth(mu_t_x, seg_len[jj], next_uniform(state))
+        for a in range(3):
+            p[a] = seg_p[jj, a] + t * seg_d[jj, a]
+        return total, scatter_total, ii
+    return total, scatter_total, -1
+
+
+@njit(**JIT)
+def _first_scatter(ki, wx, mu_t_x, p_s_x, n_seg, seg_p, seg_d, seg_len, seg_w, prob, scatter_total, state, p, d, y,
+                   d0):
+    """Light side (ii): a first scattering point y on the beam in proportion to mu_s T(s), an HG direction d0 and
+    the excitation photon's flight to its next collision ``p`` (``d`` its direction there).
+
+    Returns ``(collided, jj)``: whether the flight ended in a collision in the medium, and the beam segment of y.
+    """
+    for j in range(n_seg):
+        prob[j, 0] = seg_w[j] * -math.expm1(-mu_t_x * seg_len[j]) * p_s_x
+    jj, _i = _pick(prob, n_seg, 1, scatter_total, next_uniform(state))
+    t = _depth(mu_t_x, seg_len[jj], next_uniform(state))
+    for a in range(3):
+        p[a] = seg_p[jj, a] + t * seg_d[jj, a]
+        d[a] = seg_d[jj, a]
+    cos_t = sample_hg_cos(ki.g[wx], next_uniform(state))
+    cp, sp = sample_azimuth(state)
+    d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
+    for a in range(3):
+        y[a] = p[a]
+        d0[a] = d[a]
+    ev, _region, _face = _fly(ki, p, d, REGION_MEDIUM, mu_t_x, state, ki.max_interface_streak)
+    return ev == EV_COLLISION, jj
+
+
+@njit(**JIT)
+def _pick_emitter(ki, wx, prob, state):
+    """At a collision of the once-scattered excitation: the fluorophore that absorbs and emits, chosen in proportion
+    to its mu_a,i / mu_t QY_i; returns ``(their sum, i)`` (i = -1 when the sum is 0, and no uniform is drawn)."""
+    nf = ki.quantum_yield.shape[0]
+    emit = 0.0
+    for i in range(nf):
+        prob[0, i] = (ki.interact_cdf[wx, 2 + i] - ki.interact_cdf[wx, 1 + i]) * ki.quantum_yield[i]
+        emit += prob[0, i]
+    if emit > 0.0:
+        _j, ii = _pick(prob, 1, nf, emit, next_uniform(state))
+        return emit, ii
+    return emit, -1
+
+
+@njit(**JIT)
+def _rescatter_from_light_side(ki, wx, p_s_x, jj, seg_p, seg_d, tube_cm, y, d0, p, d):
+    """Light side (iii): whether the excitation's second vertex ``p`` belongs to the light side (it scatters again
+    there and is followed): reached through a wall reflection, or within the tube around y's segment line."""
+    if p_s_x <= 0.0:
+        return False
+    straight = _straight(y, d0, p, d)
+    return not (straight and _line_distance(p, seg_p[jj], seg_d[jj]) >= tube_cm[wx])
+
+
+@njit(**JIT)
 def _ballistic_chunk(ki, state, n_paths, tube_cm, out_sum, out_sq, out_tsq, work):
     """Light-side paths: emission excited by the ballistic beam, or by light scattered once on the beam.
 
@@ -516,58 +620,27 @@ def _ballistic_chunk(ki, state, n_paths, tube_cm, out_sum, out_sq, out_tsq, work
         if n_seg == 0 or mu_t_x <= 0.0:
             continue
         # (i) ballistic excitation
-        total = 0.0
-        scatter_total = 0.0
-        for j in range(n_seg):
-            interacting = seg_w[j] * -math.expm1(-mu_t_x * seg_len[j])
-            scatter_total += interacting * p_s_x
-            for i in range(nf):
-                prob[j, i] = interacting * (ki.interact_cdf[wx, 2 + i] - ki.interact_cdf[wx, 1 + i]) * \
-                    ki.quantum_yield[i]
-                total += prob[j, i]
-        if total > 0.0:
-            jj, ii = _pick(prob, n_seg, nf, total, next_uniform(state))
-            t = _depth(mu_t_x, seg_len[jj], next_uniform(state))
-            for a in range(3):
-                p[a] = seg_p[jj, a] + t * seg_d[jj, a]
+        total, scatter_total, ii = _ballistic_emission(ki, wx, mu_t_x, p_s_x, n_seg, seg_p, seg_d, seg_len, seg_w,
+                                                       prob, state, p)
+        if ii >= 0:
             _emit_and_follow(ki, p, ii, total, state, hits, n_hits, work)
         # (ii) excitation scattered once on the beam
         if scatter_total <= 0.0:
             continue
-        for j in range(n_seg):
-            prob[j, 0] = seg_w[j] * -math.expm1(-mu_t_x * seg_len[j]) * p_s_x
-        jj, _i = _pick(prob, n_seg, 1, scatter_total, next_uniform(state))
-        t = _depth(mu_t_x, seg_len[jj], next_uniform(state))
-        for a in range(3):
-            p[a] = seg_p[jj, a] + t * seg_d[jj, a]
-            d[a] = seg_d[jj, a]
-        cos_t = sample_hg_cos(ki.g[wx], next_uniform(state))
-        cp, sp = sample_azimuth(state)
-        d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
-        for a in range(3):
-            y[a] = p[a]
-            d0[a] = d[a]
-        ev, _region, _face = _fly(ki, p, d, REGION_MEDIUM, mu_t_x, state, ki.max_interface_streak)
-        if ev != EV_COLLISION:
+        collided, jj = _first_scatter(ki, wx, mu_t_x, p_s_x, n_seg, seg_p, seg_d, seg_len, seg_w, prob,
+                                      scatter_total, state, p, d, y, d0)
+        if not collided:
             continue
-        emit = 0.0
-        for i in range(nf):
-            prob[0, i] = (ki.interact_cdf[wx, 2 + i] - ki.interact_cdf[wx, 1 + i]) * ki.quantum_yield[i]
-            emit += prob[0, i]
-        if emit > 0.0:
-            _j, ii = _pick(prob, 1, nf, emit, next_uniform(state))
+        emit, ii = _pick_emitter(ki, wx, prob, state)
+        if ii >= 0:
             for a in range(3):
                 q[a] = p[a]
             _emit_and_follow(ki, q, ii, scatter_total * emit, state, hits, n_hits, work)
         # (iii) the excitation scatters again at p: from the light side when p was reached through a wall
         # reflection, or lies within tube_cm of the line it scattered from (the detector side connects only
         # straight, farther second vertices to the beam)
-        if p_s_x <= 0.0:
-            continue
-        straight = _straight(y, d0, p, d)
-        if straight and _line_distance(p, seg_p[jj], seg_d[jj]) >= tube_cm[wx]:
-            continue
-        _excite_and_follow(ki, p, d, wx, scatter_total * p_s_x, state, hits, n_hits, work)
+        if _rescatter_from_light_side(ki, wx, p_s_x, jj, seg_p, seg_d, tube_cm, y, d0, p, d):
+            _excite_and_follow(ki, p, d, wx, scatter_total * p_s_x, state, hits, n_hits, work)
     _flush(hits, n_hits, det_acc, out_sum, out_sq, out_tsq)
 
 
