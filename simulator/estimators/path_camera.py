@@ -51,6 +51,13 @@ PIXEL_STREAM = 2**41
 """First spawn key of the pixel rows' generators (one per image row of every camera, in camera order): beyond
 any photon chunk's index and the scenery's (2**40), so the streams never coincide for the same seed."""
 ROWS_PER_CALL = 2
+CAMERA_TUBE_MEAN_FREE_PATHS = math.inf
+"""The tube's radius with cameras, in mean free paths (inf: the cap, TUBE_MAX_FRACTION of the smallest inner
+dimension). Any radius is unbiased (it only moves paths between the families); a large one keeps the pixel side
+out of the once-scattered source's immediate surroundings, whose reach from the pixels is a rare event in a
+strongly scattering medium: measured on the quick Figure 2 camera, EGFP 6e-5 M (mu_s 103 cm^-1, g 0.83, 1 mean free
+path = 0.009 cm), one pixel-side sample carried 32-61% of the pixel side's total at 5e4-2e5 paths with the face
+detectors' 1 mean free path."""
 """Image rows per kernel call on the thread pool (a row's cost varies with what it sees)."""
 
 CAMERA_NOTE = ("estimator 'path_fluorescence' renders the cameras' single-event fluorescence only: elastic light is "
@@ -162,7 +169,7 @@ def run_pixel_side(scene, ki: KernelInputs, *, paths: int, seed: int, threads: i
     """``paths`` pixel-side paths (fewer: a whole number per pixel that can see the cuvette), image rows as chunks
     with their own streams (bit-identical at any thread count)."""
     pdf, cdf = pf.emission_sampling(ki)
-    tube = pf.tube_radii_cm(ki)
+    tube = pf.tube_radii_cm(ki, CAMERA_TUBE_MEAN_FREE_PATHS)
     cams = scene.cameras
     rows = pixel_rows(scene, ki)
     n_pixels = sum(c1 - c0 for _, _, c0, c1 in rows)
@@ -233,7 +240,7 @@ def run_path_camera(scene, ki: KernelInputs, *, photons: int, seed: int, chunk_p
     nd, nb = ki.det_face.shape[0], ki.source_cdf.shape[0]
     pdf, cdf = pf.emission_sampling(ki)
     etendue = pf.etendue_factors(scene, ki)
-    tube = pf.tube_radii_cm(ki)
+    tube = pf.tube_radii_cm(ki, CAMERA_TUBE_MEAN_FREE_PATHS)
     scatters = pf.scatters_at_source(ki)
     detector_side = scatters and nd > 0
     pixel_paths = photons // 2 if scatters else 0
@@ -319,13 +326,14 @@ def result_fields(scene, ki: KernelInputs, tally: PathCameraTally) -> dict:
     px = tally.pixel
     pixel_paths = px.paths if px is not None else 0
     light_total = float(tally.image.sum() / max(n, 1))
-    total = float(mean.sum())
+    pixel_total = sum(float(px.cells(k)[0].sum()) for k in range(len(scene.cameras))) if pixel_paths else 0.0
+    total = light_total + pixel_total
     fields["photons"] = int(fields["photons"]) + pixel_paths
     fields["work"] = {**fields["work"], "pixel_side_paths": float(pixel_paths),
                       "pixel_side_paths_per_pixel": float(pixel_paths // max(1, _lit_pixels(px))),
                       "pixel_side_collisions": float(px.work[0]) if px is not None else 0.0,
                       "camera_light_side_share": light_total / total if total > 0 else math.nan,
-                      "camera_pixel_side_share": (total - light_total) / total if total > 0 else math.nan}
+                      "camera_pixel_side_share": pixel_total / total if total > 0 else math.nan}
     fields["warnings"] = [*fields["warnings"], CAMERA_NOTE]
     return fields
 

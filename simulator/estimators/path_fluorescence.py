@@ -154,12 +154,12 @@ def etendue_factors(scene, ki: KernelInputs) -> np.ndarray:
     return np.asarray(out, dtype=np.float64)
 
 
-def tube_radii_cm(ki: KernelInputs) -> np.ndarray:
-    """Tube radius per wavelength index (see :data:`TUBE_MEAN_FREE_PATHS`)."""
+def tube_radii_cm(ki: KernelInputs, mean_free_paths: float = TUBE_MEAN_FREE_PATHS) -> np.ndarray:
+    """Tube radius per wavelength index (see :data:`TUBE_MEAN_FREE_PATHS`; ``mean_free_paths`` inf: the cap)."""
     size = float(np.min(ki.inner_hi - ki.inner_lo))
     cap = TUBE_MAX_FRACTION * size if math.isfinite(size) else math.inf
-    with np.errstate(divide="ignore"):
-        mfp = np.where(ki.mu_t > 0, TUBE_MEAN_FREE_PATHS / np.maximum(ki.mu_t, 1e-300), math.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mfp = np.where(ki.mu_t > 0, mean_free_paths / np.maximum(ki.mu_t, 1e-300), math.inf)
     return np.ascontiguousarray(np.minimum(mfp, cap), dtype=np.float64)
 
 
