@@ -326,7 +326,9 @@ def result_fields(scene, ki: KernelInputs, tally: PathCameraTally) -> dict:
     px = tally.pixel
     pixel_paths = px.paths if px is not None else 0
     light_total = float(tally.image.sum() / max(n, 1))
-    pixel_total = sum(float(px.cells(k)[0].sum()) for k in range(len(scene.cameras))) if pixel_paths else 0.0
+    pixel_total = 0.0
+    if px is not None and pixel_paths:
+        pixel_total = float(sum(float(px.cells(k)[0].sum()) for k in range(len(scene.cameras))))
     total = light_total + pixel_total
     fields["photons"] = int(fields["photons"]) + pixel_paths
     fields["work"] = {**fields["work"], "pixel_side_paths": float(pixel_paths),

@@ -312,13 +312,14 @@ def build_cases(quality: Quality, estimator: str = DEFAULT_ESTIMATOR,
         for c in concentrations:
             main = c == MAIN_CONCENTRATION_M
             photons = quality.photons_main if main else quality.photons_series
-            if estimator in ("light_tracing", "bidirectional"):
+            if estimator in ("light_tracing", "bidirectional", "path_fluorescence"):
                 render = c in (MAIN_CONCENTRATION_M, RENDER_DILUTE_M)
-                # light tracing needs a camera: its other scenes run forward; bidirectional runs them all
+                # light tracing needs a camera: its other scenes run forward; bidirectional and path_fluorescence
+                # run them all
                 scene = scene_for(dye, c, max(2 * LIGHT_TRACING_CHUNK_PHOTONS,
                                               int(photons * LIGHT_TRACING_PHOTON_FRACTION)) if render else photons,
                                   seed, pixels=quality.pixels if render else None,
-                                  estimator=estimator if render or estimator == "bidirectional" else "forward",
+                                  estimator=estimator if render or estimator != "light_tracing" else "forward",
                                   samples_per_pixel=quality.samples_per_pixel)
                 if render:
                     scene["chunk_photons"] = light_tracing_chunk_photons(scene["photons"])
