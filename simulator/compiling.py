@@ -33,6 +33,9 @@ COMPILE_ESTIMATE_S = {
     "simulator.kernels.camera_paths.run_camera_rows": 30.0,  # measured 29.7 CPU s at load average 9-13
     "simulator.kernels.bidirectional.run_chunks": 30.0,  # measured 29.6 CPU s at load average 5 (empty cache; cameras)
     "simulator.kernels.bidirectional.run_chunks_faces": 21.0,  # measured 20.0 CPU s at load average 4 (empty cache)
+    # measured 45.8 and 9.5 CPU s at load average 5-9 (empty cache, run_pixel_rows after the chunk kernel)
+    "simulator.kernels.path_camera.run_path_camera_chunks": 46.0,
+    "simulator.kernels.path_camera.run_pixel_rows": 10.0,
 }
 """Seconds a first compilation of each chunk kernel takes on one core: the CPU seconds it took on the 2-core
 development machine (load average 6-9, 2026-12-17; compilation is single-threaded, so an idle core takes about

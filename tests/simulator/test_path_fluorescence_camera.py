@@ -181,6 +181,22 @@ def test_bit_identical_at_any_thread_count_and_batch():
     assert PIXEL_STREAM > 2**40  # beyond the scenery's streams
 
 
+def test_face_detectors_and_scenery_beside_a_camera():
+    """A face detector in a camera scene keeps the path estimator's spectrum (against a run without the camera,
+    within 4 sigma), and the scenery's camera paths are added to the image."""
+    side = {"name": "side", "face": "+y", "aperture_radius_cm": 0.3}
+    with_cam = _cuvette(8_000, "path_fluorescence", 13)
+    with_cam["detectors"] = [*with_cam["detectors"], side]
+    with_cam["scenery"] = {"environment": {"radiance": 0.2}, "samples_per_pixel": 2}
+    alone = dict(_cuvette(8_000, "path_fluorescence", 14), detectors=[side])
+    a, b = simulate(with_cam, threads=1), simulate(alone, threads=1)
+    da, db = a.detectors["side"], b.detectors["side"]
+    assert da.total > 0 and abs(da.total - db.total) < 4.0 * math.hypot(da.total_stderr, db.total_stderr)
+    cam = a.cameras["cam"]
+    assert cam.scenery_radiance is not None and a.work["camera_paths"] > 0
+    assert cam.counts.sum() > 0 and "path_fluorescence" in a.model_dump_json()
+
+
 @pytest.mark.parametrize(("change", "expected"), [
     pytest.param({"photons": 1000}, "photons: estimator 'path_fluorescence' with cameras", id="too_few_photons"),
     pytest.param({"geometry": {"kind": "slab", "thickness_cm": 1.0, "n_medium": 1.33}, "detectors": [
