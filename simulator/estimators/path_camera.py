@@ -337,6 +337,11 @@ def result_fields(scene, ki: KernelInputs, tally: PathCameraTally) -> dict:
                       "camera_light_side_share": light_total / total if total > 0 else math.nan,
                       "camera_pixel_side_share": pixel_total / total if total > 0 else math.nan}
     fields["warnings"] = [*fields["warnings"], CAMERA_NOTE]
+    if tally.chunks < 2:
+        fields["warnings"].append(
+            f"cameras: the light side ran {tally.chunks} chunk(s) of chunk_photons {scene.chunk_photons}; its image "
+            "errors come from the spread of per-chunk images and need at least 2 (they are NaN): lower "
+            "chunk_photons")
     return fields
 
 
