@@ -21,9 +21,10 @@ Budget
 ------
 ``photons`` is shared: half (``photons // 2``) are pixel-side paths, spread evenly over the pixels that can see
 the cuvette (the pixel rectangle holding the projection of its outer box; the others add exactly 0), the rest run
-as the face detectors' path estimator runs its chunks (light-side paths, and with face detectors in the scene their
-detector-side paths as before). Where the medium does not scatter at the source's wavelengths the pixel side
-carries nothing and every photon is a light-side path. The scene needs ``photons >= 4 x pixels``
+as the face detectors' path estimator runs its chunks (light-side paths, and with face detectors in the scene
+their detector-side paths as before), in at least :data:`LIGHT_SIDE_CHUNKS` chunks for the errors. Where the
+medium does not scatter at the source's wavelengths the pixel side carries nothing and every photon is a
+light-side path. The scene needs ``photons >= 4 x pixels``
 (:meth:`simulator.scene.Scene._check_path_cameras`). Face detectors of the same scene get their spectra from the
 same chunks (detector side) and light-side walk (their light side), as without cameras.
 """
@@ -51,6 +52,12 @@ PIXEL_STREAM = 2**41
 """First spawn key of the pixel rows' generators (one per image row of every camera, in camera order): beyond
 any photon chunk's index and the scenery's (2**40), so the streams never coincide for the same seed."""
 ROWS_PER_CALL = 2
+LIGHT_SIDE_CHUNKS = 64
+"""The light side runs in at least this many chunks (chunks of ``min(chunk_photons, ceil(N / 64))`` photons, at
+least ``MIN_CHUNK_PHOTONS``): its image errors come from the spread of the per-chunk images, and a block's or a
+pixel's z-score against another estimator is a t with (chunks - 1) degrees of freedom (4 chunks, the default
+chunk_photons at 1e5 photons, would put 2.8% of the blocks beyond 4 sigma)."""
+MIN_CHUNK_PHOTONS = 256
 CAMERA_TUBE_MEAN_FREE_PATHS = math.inf
 """The tube's radius with cameras, in mean free paths (inf: the cap, TUBE_MAX_FRACTION of the smallest inner
 dimension). Any radius is unbiased (it only moves paths between the families); a large one keeps the pixel side
@@ -245,6 +252,7 @@ def run_path_camera(scene, ki: KernelInputs, *, photons: int, seed: int, chunk_p
     detector_side = scatters and nd > 0
     pixel_paths = photons // 2 if scatters else 0
     light_photons = photons - pixel_paths
+    chunk_photons = min(chunk_photons, max(MIN_CHUNK_PHOTONS, -(-light_photons // LIGHT_SIDE_CHUNKS)))
     cells = int(sum(int(np.prod(s)) for s in ki.cam_shape))
     groupings = {name: Grouping(reduce, groups) for name, (reduce, groups) in image_groupings(scene, ki).items()}
     tally = PathCameraTally(n_detectors=nd, n_bins=nb, camera_cells=cells, groupings=groupings)
