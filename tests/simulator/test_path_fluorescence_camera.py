@@ -166,7 +166,11 @@ def test_clear_medium_pixel_side_adds_nothing_and_lit_pixels_match_quadrature():
 
 
 def test_bit_identical_at_any_thread_count_and_batch():
-    scene = Scene.model_validate(_cuvette(4_000, "path_fluorescence", 9, chunk_photons=500))
+    raw = _cuvette(4_000, "path_fluorescence", 9, chunk_photons=500)
+    raw["detectors"].append({"kind": "camera", "name": "cam2", "position_cm": [0.0, -4.0, 3.0],  # a second camera
+                             "look_at_cm": [0.0, 0.0, 0.0], "fov_deg": 30.0, "pixels": [10, 12], "lens_radius_cm": 0.5,
+                             "band_nm": 40.0})
+    scene = Scene.model_validate(raw)
     ki = lower_scene(scene)
     tallies = [run_path_camera(scene, ki, photons=scene.photons, seed=scene.seed, chunk_photons=500, threads=t,
                                batch_chunks=b) for t, b in ((1, 1), (2, 4))]
@@ -178,6 +182,7 @@ def test_bit_identical_at_any_thread_count_and_batch():
     for k in range(len(scene.cameras)):
         assert np.array_equal(a.pixel.cell_sum[k], b.pixel.cell_sum[k])
         assert np.array_equal(a.pixel.pix_sq[k], b.pixel.pix_sq[k])
+        assert a.pixel.cell_sum[k].sum() > 0
     assert PIXEL_STREAM > 2**40  # beyond the scenery's streams
 
 
