@@ -421,7 +421,9 @@ def _case_summary(case: Case, result) -> dict:
                    "version": result.checks.version},
         "spectral_checks": [s.model_dump() for s in result.checks.spectral],
         "check_notes": result.checks.notes,
-        "fluorescence_emitted_per_photon": result.fluorophores[scene.medium.fluorophores[0].name].emitted,
+        # the path estimator keeps no fluorophore tallies (None then)
+        "fluorescence_emitted_per_photon": getattr(result.fluorophores.get(scene.medium.fluorophores[0].name),
+                                                   "emitted", None),
         "detectors": {},
         "warnings": result.warnings,
     }
