@@ -360,10 +360,11 @@ def build_cases(quality: Quality, estimator: str = DEFAULT_ESTIMATOR,
             main = c == MAIN_CONCENTRATION_M
             photons = quality.photons_main if main else quality.photons_series
             render = None
-            if estimator in ("light_tracing", "bidirectional"):
+            if estimator in ("light_tracing", "bidirectional", "path_fluorescence"):
                 in_figure2 = c in (MAIN_CONCENTRATION_M, RENDER_DILUTE_M)
-                # light tracing needs a camera: the face detectors run forward; bidirectional runs them all
-                faces_estimator = "bidirectional" if estimator == "bidirectional" else "forward"
+                # light tracing needs a camera: the face detectors run forward; bidirectional and path_fluorescence
+                # run them all
+                faces_estimator = "forward" if estimator == "light_tracing" else estimator
                 if in_figure2:
                     n, spp = render_budget(quality, dye, c)
                     render = scene_for(dye, c, n, seed + RENDER_SEED_OFFSET, pixels=quality.pixels,
@@ -532,7 +533,9 @@ def _case_summary(case: Case, cr: CaseResult) -> dict:
                    "version": result.checks.version},
         "spectral_checks": [s.model_dump() for s in result.checks.spectral],
         "check_notes": notes,
-        "fluorescence_emitted_per_photon": result.fluorophores[scene.medium.fluorophores[0].name].emitted,
+        # the path estimator keeps no fluorophore tallies (None then)
+        "fluorescence_emitted_per_photon": getattr(result.fluorophores.get(scene.medium.fluorophores[0].name),
+                                                   "emitted", None),
         "detectors": {},
         # the case's separate Figure 2 scene (light tracing or bidirectional), or None: its camera is below
         "render": None if render is None or case.render is None else {
