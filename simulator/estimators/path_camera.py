@@ -43,10 +43,11 @@ from ..lower import KernelInputs
 from ..runners import PER_CHUNK, Runner
 from ..runners.threads import run_chunk_parts
 from ..seeding import chunk_states
+from ..stats import add_rows_in_order
 from ..stopping import StoppingRule
 from . import path_fluorescence as pf
 from .driver import MAX_BATCH_BYTES, Progress, run_kernel
-from .light_tracing import Grouping, _accumulate
+from .light_tracing import Grouping
 
 PIXEL_STREAM = 2**41
 """First spawn key of the pixel rows' generators (one per image row of every camera, in camera order): beyond
@@ -127,9 +128,9 @@ class PathCameraTally(pf.PathTally):
         self.add_chunks(raw[:7], n_adjoint, n_light)
         rows = raw[7]
         n = np.asarray(n_light, dtype=float)[:, None]
-        _accumulate(self.image, rows)
-        _accumulate(self.image_sq, rows * rows)
-        _accumulate(self.image_n, rows * n)
+        add_rows_in_order(self.image, rows)
+        add_rows_in_order(self.image_sq, rows * rows)
+        add_rows_in_order(self.image_n, rows * n)
         for g in self.groupings.values():
             g.add(rows, n)
         self.n_sq = float(np.add.accumulate(np.concatenate(([self.n_sq], n[:, 0] ** 2)))[-1])
