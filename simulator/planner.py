@@ -369,5 +369,12 @@ def plan_scene(scene: Scene, ki: KernelInputs) -> tuple[Plan, dict]:
             # one strategy, weight 1 on every path: bidirectional is forward (estimators/bidirectional.forward_only)
             shortcuts.append("bidirectional without next-event estimation (no detector gets it, no camera): every "
                              "path has forward weight 1, so the forward kernel and its result path run")
+    if scene.estimator == "path_fluorescence":
+        policy = nee_policy(scene, ki)
+        if any(on for on, _ in policy):
+            # only where some detector gets it: scenes without keep their plan (the light side as before)
+            for det, (on, why) in zip(scene.face_detectors, policy, strict=True):
+                items.append(PlanItem(effect=f"light side's next-event estimation to detector '{det.name}'",
+                                      modelled=on, reason=why, left_out_estimate=None if on else 0.0))
     return Plan(target_relative_error=target, items=items, shortcuts=shortcuts, kernel=kernel,
                 warnings=warnings), changes

@@ -16,16 +16,19 @@ carries nothing, and the whole budget goes to the light side.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..instrument import crop_path_estimates
+from ..kernels.bidirectional import G_ON
 from ..kernels.path_fluorescence import run_path_chunks
 from ..lower import KernelInputs, emission_distributions, source_indices
 from ..result import DetectorSpectrum
 from ..runners import PER_CHUNK, Runner
 from ..stopping import StoppingRule
+from .bidirectional import MIS_BETA, ROULETTE_TAU, nee_geometry
 from .driver import Progress, run_kernel
 
 PATH_NOTE = ("estimator 'path_fluorescence' estimates the detected single-event fluorescence only: photons_per_nm "
@@ -57,6 +60,10 @@ class PathTally:
     light_sq: np.ndarray = field(init=False)
     light_tsq: np.ndarray = field(init=False)
     work: np.ndarray = field(init=False)
+    nee_work: np.ndarray = field(init=False)
+    """The light side's NEE connections solved and non-zero (:mod:`simulator.kernels.bidirectional`'s counters)."""
+    nee_on: np.ndarray | None = None
+    """Per detector, whether the light side makes NEE connections to it (:func:`simulator.planner.nee_policy`)."""
     stopping: dict | None = None
 
     def __post_init__(self) -> None:
@@ -65,9 +72,10 @@ class PathTally:
         self.light_sum, self.light_sq = np.zeros(shape), np.zeros(shape)
         self.adj_tsq, self.light_tsq = np.zeros(self.n_detectors), np.zeros(self.n_detectors)
         self.work = np.zeros(2, dtype=np.int64)
+        self.nee_work = np.zeros(2, dtype=np.int64)
 
     def add_chunks(self, raw: tuple, n_adjoint: np.ndarray, n_light: np.ndarray) -> None:
-        adj_sum, adj_sq, adj_tsq, light_sum, light_sq, light_tsq, work = raw
+        adj_sum, adj_sq, adj_tsq, light_sum, light_sq, light_tsq, work, nee_work = raw
         for c in range(adj_sum.shape[0]):
             self.adj_sum += adj_sum[c]
             self.adj_sq += adj_sq[c]
@@ -76,6 +84,7 @@ class PathTally:
             self.light_sq += light_sq[c]
             self.light_tsq += light_tsq[c]
         self.work += work.sum(axis=0)
+        self.nee_work += nee_work.sum(axis=0)
         self.adjoint_paths += int(n_adjoint.sum())
         self.light_paths += int(n_light.sum())
         self.chunks += int(adj_sum.shape[0])
@@ -179,16 +188,24 @@ def path_error(tally: PathTally, rule: StoppingRule | None) -> float:
 
 def run_path_fluorescence(scene, ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int,
                           threads: int = 1, progress: Progress | None = None,
-                          rule: StoppingRule | None = None, runner: Runner | None = None) -> PathTally:
+                          rule: StoppingRule | None = None, runner: Runner | None = None,
+                          beta: float = MIS_BETA, tau: float = ROULETTE_TAU,
+                          nee: Sequence[bool] | None = None) -> PathTally:
     """Run ``photons`` paths (both families, see the module docstring; fewer under an adaptive ``rule``) and
     return the summed tallies (the stopping record in ``tally.stopping``); the chunks run on ``runner``
-    (:mod:`simulator.runners`; default this process's ``threads``)."""
+    (:mod:`simulator.runners`; default this process's ``threads``).
+
+    The light side's walks at lambda_m make next-event connections to the detectors that estimator
+    ``bidirectional`` gives NEE (:func:`simulator.planner.nee_policy`; ``nee`` overrides it per detector, for
+    tests), with its power heuristic (``beta``) and connection roulette (``tau``)."""
     nd, nb = ki.det_face.shape[0], ki.source_cdf.shape[0]
     pdf, cdf = emission_sampling(ki)
     etendue = etendue_factors(scene, ki)
     tube = tube_radii_cm(ki)
     detector_side = scatters_at_source(ki) and nd > 0
     tally = PathTally(n_detectors=nd, n_bins=nb)
+    geo = nee_geometry(scene, ki, nee)
+    tally.nee_on = geo[:, G_ON] != 0.0
 
     def split(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Detector-side and light-side paths of each chunk (see the module docstring's budget)."""
@@ -197,7 +214,8 @@ def run_path_fluorescence(scene, ki: KernelInputs, *, photons: int, seed: int, c
             return n_adj, np.maximum(n - n_adj * nd, 0)
         return np.zeros_like(n), n.copy()
 
-    tally.stopping = run_kernel(runner, run_path_chunks, (ki, PER_CHUNK, PER_CHUNK, PER_CHUNK, pdf, cdf, etendue, tube),
+    tally.stopping = run_kernel(runner, run_path_chunks, (ki, PER_CHUNK, PER_CHUNK, PER_CHUNK, pdf, cdf, etendue, tube,
+                                                              geo, float(beta), float(tau)),
                                 seed=seed, per_chunk=split,
                                 add=lambda raw, part, a: tally.add_chunks(raw, a[0][part], a[1][part]),
                                 photons=photons, chunk_photons=chunk_photons, threads=threads,

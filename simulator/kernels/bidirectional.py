@@ -332,9 +332,23 @@ def connect_one(geo, k, q, state, x, d_in, g, isotropic, mu_t, b, fluoresced, em
     """NEE from the vertex at ``x`` to detector ``k``, whose connection survived the roulette with probability
     ``q``: one point uniform on its :func:`nee_region`, the MIS-weighted estimate added to the photon's buffers;
     returns the updated count of touched bins."""
+    value, made = nee_value(geo, k, q, state, x, d_in, g, isotropic, mu_t, beta, y, box, hbuf, nbuf, nee_work)
+    if not made:
+        return nt
+    mis[k, MIS_NEE] += value
+    return add_detected(k, b, value, fluoresced, emitter, buf, tot, by_em, mark, touched, nt)
+
+
+@njit(**JIT)
+def nee_value(geo, k, q, state, x, d_in, g, isotropic, mu_t, beta, y, box, hbuf, nbuf, nee_work):
+    """One NEE connection from the vertex at ``x`` to detector ``k`` (survived the roulette with probability
+    ``q``): a point uniform on its :func:`nee_region`; returns ``(w_nee f / p_nee, made)``, ``made`` False where
+    the point misses the aperture or no refracted path reaches it inside the cone (then the value is 0). The part
+    of :func:`connect_one` that does not touch the walk's buffers, shared with the path estimator's light side
+    (:mod:`.path_fluorescence`)."""
     area = nee_region(geo, k, x, box)
     if area <= 0.0:
-        return nt
+        return 0.0, False
     a = int(geo[k, G_AXIS])
     c1 = (a + 1) % 3
     c2 = (a + 2) % 3
@@ -342,16 +356,32 @@ def connect_one(geo, k, q, state, x, d_in, g, isotropic, mu_t, b, fluoresced, em
     y[c1] = box[0] + next_uniform(state) * (box[1] - box[0])
     y[c2] = box[2] + next_uniform(state) * (box[3] - box[2])
     if not in_aperture(geo, k, y):
-        return nt
+        return 0.0, False
     nee_work[NW_CONNECTIONS] += 1
     f = detector_connection(geo, k, x, d_in, g, isotropic, mu_t, y, hbuf, nbuf)
     if f <= 0.0:
-        return nt
+        return 0.0, False
     nee_work[NW_NONZERO] += 1
     p_nee = q / area
-    value = mis_weight(p_nee, f, beta) * f / p_nee
-    mis[k, MIS_NEE] += value
-    return add_detected(k, b, value, fluoresced, emitter, buf, tot, by_em, mark, touched, nt)
+    return mis_weight(p_nee, f, beta) * f / p_nee, True
+
+
+@njit(**JIT)
+def escape_weight(geo, k, covered, xv, dv, g, isotropic, mu_t, p, tau, beta, box, hbuf, nbuf):
+    """The MIS weight of a walk's escape at ``p`` (on detector ``k``'s outer plane, inside its aperture and cone)
+    whose last non-specular vertex is ``xv`` (direction into it ``dv``): the power heuristic of the forward density
+    ``f(xv -> p)`` against NEE's ``q / |R(xv)|`` where NEE makes the same path (``covered``: no reflection since
+    the vertex, out of the glass through the face it entered it by; :func:`detector_connection` non-zero), 1 where
+    it cannot. The arithmetic of the escapes in :func:`_trace_photons` (written out there for speed); returns
+    ``(weight, nee_could)``."""
+    f = 0.0
+    if covered:
+        f = detector_connection(geo, k, xv, dv, g, isotropic, mu_t, p, hbuf, nbuf)
+    if f > 0.0:
+        q = roulette_survival(mu_t, height(geo, k, xv), tau)
+        area = nee_region(geo, k, xv, box)
+        return (mis_weight(f, q / area, beta) if area > 0.0 else 1.0), True
+    return 1.0, False
 
 
 # ---------------------------------------------------------------------------------------------- cameras

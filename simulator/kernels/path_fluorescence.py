@@ -26,6 +26,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .bidirectional import G_ON, escape_weight, nee_value, roulette_survival
+from .bidirectional import height as detector_height
 from .boxes import exit_distance, interface, sample_azimuth
 from .codes import REGION_MEDIUM, REGION_WALL
 from .detectors import detector_sees
@@ -36,6 +38,7 @@ from .steps import (
     STEP_CROSSED,
     STEP_ESCAPED,
     STEP_LOST,
+    STEP_REFLECTED,
     free_flight,
     glass_step,
     launch_source_photon,
@@ -111,6 +114,130 @@ def _fly(ki, p, d, region, mu_t, state, max_streak):
         streak += 1
         if streak > max_streak:
             return EV_LOST, region, -1
+
+
+@njit(**JIT)
+def _fly_tracked(ki, p, d, region, mu_t, state, max_streak, track):
+    """:func:`_fly` (the same steps and random numbers) that also records in ``track`` what NEE's connections need
+    of the flight from a vertex: ``track[0]`` 1 if a Fresnel or total internal reflection happened on the way,
+    ``track[1]`` the inner face by which it entered the glass (-1: none); floats (a view of the walk's scratch)."""
+    track[0] = 0
+    track[1] = -1
+    streak = 0
+    while True:
+        if region == REGION_MEDIUM:
+            t_b, axis = exit_distance(p, d, ki.inner_lo, ki.inner_hi)
+            s = free_flight(mu_t, state)
+            if s < t_b:
+                for a in range(3):
+                    p[a] += s * d[a]
+                return EV_COLLISION, region, -1
+            if axis < 0 or t_b == math.inf:
+                return EV_LOST, region, -1
+            step, face = leave_medium(p, d, t_b, axis, state, ki.inner_lo, ki.inner_hi, ki.n_medium, ki.n_wall,
+                                      ki.has_walls, ki.n_out)
+            if step == STEP_ESCAPED:
+                return EV_ESCAPED, region, face
+            if step == STEP_CROSSED:
+                region = REGION_WALL
+                track[1] = face
+            else:
+                track[0] = 1
+        else:
+            step, face = _glass(ki, p, d, state)
+            if step == STEP_LOST:
+                return EV_LOST, region, -1
+            if step == STEP_ESCAPED:
+                return EV_ESCAPED, region, face
+            if step == STEP_CROSSED:
+                region = REGION_MEDIUM
+            elif step == STEP_REFLECTED:
+                track[0] = 1
+        streak += 1
+        if streak > max_streak:
+            return EV_LOST, region, -1
+
+
+# the scratch of the light side's NEE (:func:`nee_scratch`): views of one float array, so the walk allocates nothing
+S_Y = 0  # 3: the sampled point on the outer plane
+S_BOX = 3  # 4: NEE's rectangle
+S_H = 7  # 3: layer heights
+S_N = 10  # 3: layer indices
+S_XV = 13  # 3: the last non-specular vertex
+S_DV = 16  # 3: the direction into it
+S_TRACK = 19  # 2: :func:`_fly_tracked`'s record of the flight
+S_ACC = 21  # nd: the emission's NEE-weighted detections per detector
+N_SCRATCH = 21
+
+
+@njit(**JIT)
+def nee_scratch(nd):
+    """The scratch array of :func:`nee_at_vertex` / :func:`escape_to_detectors` for ``nd`` detectors (zeros)."""
+    return np.zeros(N_SCRATCH + max(nd, 1))
+
+
+@njit(**JIT)
+def nee_at_vertex(geo, x, d_in, g, isotropic, mu_t, weight, beta, tau, state, scr, nee_work):
+    """Next-event estimation from a vertex at ``x`` (a scattering with incoming direction ``d_in``, or an isotropic
+    emission) of a light-side walk carrying ``weight``, to every detector whose NEE is on (``geo[k, G_ON]``): the
+    connection roulette and one connection (:func:`simulator.kernels.bidirectional.nee_value`, power heuristic
+    against the walk's own escapes), added to the emission's accumulator ``scr[S_ACC + k]``. Also records the
+    vertex (``scr[S_XV:]``, ``scr[S_DV:]``) for :func:`escape_to_detectors`. No random number is drawn where no
+    detector has NEE."""
+    for a in range(3):
+        scr[S_XV + a] = x[a]
+        scr[S_DV + a] = d_in[a]
+    y = scr[S_Y:S_Y + 3]
+    box = scr[S_BOX:S_BOX + 4]
+    hbuf = scr[S_H:S_H + 3]
+    nbuf = scr[S_N:S_N + 3]
+    for k in range(geo.shape[0]):
+        if geo[k, G_ON] == 0.0:
+            continue
+        q = roulette_survival(mu_t, detector_height(geo, k, x), tau)
+        if q < 1.0 and next_uniform(state) >= q:
+            continue
+        value, made = nee_value(geo, k, q, state, x, d_in, g, isotropic, mu_t, beta, y, box, hbuf, nbuf, nee_work)
+        if made:
+            scr[S_ACC + k] += weight * value
+
+
+@njit(**JIT)
+def escape_to_detectors(ki, geo, p, d, face, covered, isotropic, g, mu_t, m, weight, beta, tau, scr, hits, n_hits):
+    """A light-side walk escaping at ``p`` along ``d`` through ``face``, last vertex in ``scr`` (see
+    :func:`nee_at_vertex`): a detector without NEE records the forward hit ``weight`` in bin ``m`` (``hits``, as
+    before NEE); one with NEE adds the MIS-weighted hit to the emission's accumulator (the weight of
+    :func:`simulator.kernels.bidirectional.escape_weight`, 1 for a path NEE cannot make)."""
+    for k in range(geo.shape[0]):
+        if _detected(ki, k, p, d, face):
+            if geo[k, G_ON] == 0.0:
+                if n_hits[0] < hits.shape[0]:
+                    h = n_hits[0]
+                    hits[h, 0] = k
+                    hits[h, 1] = m
+                    hits[h, 2] = weight
+                    n_hits[0] = h + 1
+                continue
+            wt, _made = escape_weight(geo, k, covered, scr[S_XV:S_XV + 3], scr[S_DV:S_DV + 3], g, isotropic, mu_t,
+                                      p, tau, beta, scr[S_BOX:S_BOX + 4], scr[S_H:S_H + 3], scr[S_N:S_N + 3])
+            scr[S_ACC + k] += weight * wt
+
+
+@njit(**JIT)
+def flush_emission(geo, m, scr, hits, n_hits):
+    """Move one emission's NEE-weighted detections (all in its bin ``m``) from the accumulator to ``hits``: one
+    hit per detector, so the path's squares (:func:`_flush`) are those of its total, however many connections
+    it made."""
+    for k in range(geo.shape[0]):
+        v = scr[S_ACC + k]
+        if v != 0.0:
+            if n_hits[0] < hits.shape[0]:
+                h = n_hits[0]
+                hits[h, 0] = k
+                hits[h, 1] = m
+                hits[h, 2] = v
+                n_hits[0] = h + 1
+            scr[S_ACC + k] = 0.0
 
 
 @njit(**JIT)
@@ -345,32 +472,44 @@ def _adjoint_chunk(ki, k, state, n_paths, emission_pdf, emission_cdf_mix, etendu
 
 
 @njit(**JIT)
-def _emit_and_follow(ki, p, i, weight, state, hits, n_hits, work):
-    """Emission by fluorophore i at p (isotropic, bin from its emission), followed at lambda_m to the detectors."""
-    nd = ki.det_face.shape[0]
+def _emit_and_follow(ki, p, i, weight, state, hits, n_hits, work, geo, beta, tau, scr, nee_work):
+    """Emission by fluorophore i at p (isotropic, bin from its emission), followed at lambda_m to the detectors.
+
+    The walk at lambda_m is the forward kernel's analog walk; detectors whose NEE is on (``geo``: the policy and
+    geometry of estimator ``bidirectional``) also get bidirectional's next-event connections from the emission
+    vertex and from every scattering, weighted by the power heuristic against the walk's own escapes
+    (:func:`nee_at_vertex`, :func:`escape_to_detectors`): a narrow aperture gets a contribution from nearly every
+    emission instead of a hit from one in 1e4-1e5 (docs/estimators.md). Detectors without NEE count the walk's
+    escapes, as before (the same random numbers where no detector has NEE).
+    """
     d = np.empty(3)
+    track = scr[S_TRACK:S_TRACK + 2]
     m = sample_cdf(ki.emission_cdf[i], next_uniform(state))
     d[0], d[1], d[2] = sample_isotropic(next_uniform(state), next_uniform(state))
     mu_t_m = ki.mu_t[m]
     p_s_m = ki.interact_cdf[m, 0]
     g_m = ki.g[m]
+    nee_at_vertex(geo, p, d, g_m, True, mu_t_m, weight, beta, tau, state, scr, nee_work)
+    isotropic = True
     region = REGION_MEDIUM
     for _step in range(ki.max_interactions):
-        ev, region, face = _fly(ki, p, d, region, mu_t_m, state, ki.max_interface_streak)
+        ev, region, face = _fly_tracked(ki, p, d, region, mu_t_m, state, ki.max_interface_streak, track)
         if ev == EV_ESCAPED:
-            for k in range(nd):
-                if _detected(ki, k, p, d, face) and n_hits[0] < hits.shape[0]:
-                    h = n_hits[0]
-                    hits[h, 0] = k
-                    hits[h, 1] = m
-                    hits[h, 2] = weight
-                    n_hits[0] = h + 1
-            return
+            covered = track[0] == 0.0 and (not ki.has_walls or track[1] == face)
+            escape_to_detectors(ki, geo, p, d, face, covered, isotropic, g_m, mu_t_m, m, weight, beta, tau, scr,
+                                hits, n_hits)
+            break
         if ev != EV_COLLISION:
-            return
+            break
         work[1] += 1
+        for a in range(3):
+            scr[S_DV + a] = d[a]  # the direction into the collision, before the scattering turns d
         if not _scatter(d, p_s_m, g_m, state):
-            return
+            break
+        isotropic = False
+        nee_at_vertex(geo, p, scr[S_DV:S_DV + 3], g_m, False, mu_t_m, weight, beta, tau, state, scr,
+                      nee_work)
+    flush_emission(geo, m, scr, hits, n_hits)
 
 
 @njit(**JIT)
@@ -398,7 +537,7 @@ def _line_distance(x, a, u):
 
 
 @njit(**JIT)
-def _excite_and_follow(ki, p, d, wx, weight, state, hits, n_hits, work):
+def _excite_and_follow(ki, p, d, wx, weight, state, hits, n_hits, work, geo, beta, tau, scr, nee_work):
     """Excitation scattering at p (``weight`` includes the scattering probability), then a walk at lambda_x that
     ends where the analog walk would (escape, or an absorption of any kind), and one emission from it.
 
@@ -455,7 +594,7 @@ def _excite_and_follow(ki, p, d, wx, weight, state, hits, n_hits, work):
                 break
     for a in range(3):
         p[a] = kept[a]
-    _emit_and_follow(ki, p, chosen, weight * total, state, hits, n_hits, work)
+    _emit_and_follow(ki, p, chosen, weight * total, state, hits, n_hits, work, geo, beta, tau, scr, nee_work)
 
 
 @njit(**JIT)
@@ -509,7 +648,7 @@ def _depth(mu, length, u):
 
 
 @njit(**JIT)
-def _ballistic_chunk(ki, state, n_paths, tube_cm, out_sum, out_sq, out_tsq, work):
+def _ballistic_chunk(ki, state, n_paths, tube_cm, out_sum, out_sq, out_tsq, work, geo, beta, tau, nee_work):
     """Light-side paths: emission excited by the ballistic beam, or by light scattered once on the beam.
 
     Each path samples a beam polyline, then (i) an emission point on it in proportion to mu_a,i T(s) QY_i, and
@@ -532,6 +671,7 @@ def _ballistic_chunk(ki, state, n_paths, tube_cm, out_sum, out_sq, out_tsq, work
     hits = np.empty((3 * max(nd, 1), 3))
     n_hits = np.zeros(1, dtype=np.int64)
     det_acc = np.zeros(max(nd, 1))
+    scr = nee_scratch(nd)
     for _ in range(n_paths):
         _flush(hits, n_hits, det_acc, out_sum, out_sq, out_tsq)
         wx = ki.source_line if ki.source_line >= 0 else sample_cdf(ki.source_cdf, next_uniform(state))
@@ -555,7 +695,7 @@ def _ballistic_chunk(ki, state, n_paths, tube_cm, out_sum, out_sq, out_tsq, work
             t = _depth(mu_t_x, seg_len[jj], next_uniform(state))
             for a in range(3):
                 p[a] = seg_p[jj, a] + t * seg_d[jj, a]
-            _emit_and_follow(ki, p, ii, total, state, hits, n_hits, work)
+            _emit_and_follow(ki, p, ii, total, state, hits, n_hits, work, geo, beta, tau, scr, nee_work)
         # (ii) excitation scattered once on the beam
         if scatter_total <= 0.0:
             continue
@@ -583,7 +723,8 @@ def _ballistic_chunk(ki, state, n_paths, tube_cm, out_sum, out_sq, out_tsq, work
             _j, ii = _pick(prob, 1, nf, emit, next_uniform(state))
             for a in range(3):
                 q[a] = p[a]
-            _emit_and_follow(ki, q, ii, scatter_total * emit, state, hits, n_hits, work)
+            _emit_and_follow(ki, q, ii, scatter_total * emit, state, hits, n_hits, work, geo, beta, tau, scr,
+                             nee_work)
         # (iii) the excitation scatters again at p: from the light side when p was reached through a wall
         # reflection, or lies within tube_cm of the line it scattered from (the detector side connects only
         # straight, farther second vertices to the beam)
@@ -592,16 +733,21 @@ def _ballistic_chunk(ki, state, n_paths, tube_cm, out_sum, out_sq, out_tsq, work
         straight = _straight(y, d0, p, d)
         if straight and _line_distance(p, seg_p[jj], seg_d[jj]) >= tube_cm[wx]:
             continue
-        _excite_and_follow(ki, p, d, wx, scatter_total * p_s_x, state, hits, n_hits, work)
+        _excite_and_follow(ki, p, d, wx, scatter_total * p_s_x, state, hits, n_hits, work, geo, beta, tau, scr,
+                           nee_work)
     _flush(hits, n_hits, det_acc, out_sum, out_sq, out_tsq)
 
 
 @njit(**JIT_PARALLEL)
-def run_path_chunks(ki, states, n_adjoint, n_ballistic, emission_pdf, emission_cdf_mix, etendue_factors, tube_cm):
+def run_path_chunks(ki, states, n_adjoint, n_ballistic, emission_pdf, emission_cdf_mix, etendue_factors, tube_cm, geo,
+                    beta, tau):
     """Run chunks of both path families.
 
-    Returns per chunk: detector-side sums (n, nd, nb), their squares, squares of the path band totals (n, nd),
-    the same three for the light side, and work counters (n, 2): detector-side and light-side collisions.
+    ``geo`` (nd, N_GEO), ``beta``, ``tau``: the light side's NEE to the face detectors (the connection geometry
+    of :func:`simulator.estimators.bidirectional.nee_geometry`, NEE where ``G_ON`` is 1; the power heuristic's
+    exponent; the connection roulette's threshold). Returns per chunk: detector-side sums (n, nd, nb), their
+    squares, squares of the path band totals (n, nd), the same three for the light side, work counters (n, 2):
+    detector-side and light-side collisions, and the light side's NEE work (n, 2: connections solved, non-zero).
     """
     n = states.shape[0]
     nd = ki.det_face.shape[0]
@@ -613,10 +759,12 @@ def run_path_chunks(ki, states, n_adjoint, n_ballistic, emission_pdf, emission_c
     bal_sq = np.zeros((n, nd, nb))
     bal_tsq = np.zeros((n, nd))
     work = np.zeros((n, 2), dtype=np.int64)
+    nee_work = np.zeros((n, 2), dtype=np.int64)
     for c in prange(n):
         state = states[c].copy()
         for k in range(nd):
             _adjoint_chunk(ki, k, state, n_adjoint[c], emission_pdf, emission_cdf_mix, etendue_factors[k],
                            tube_cm, adj_sum[c, k], adj_sq[c, k], adj_tsq[c, k:k + 1], work[c])
-        _ballistic_chunk(ki, state, n_ballistic[c], tube_cm, bal_sum[c], bal_sq[c], bal_tsq[c], work[c])
-    return adj_sum, adj_sq, adj_tsq, bal_sum, bal_sq, bal_tsq, work
+        _ballistic_chunk(ki, state, n_ballistic[c], tube_cm, bal_sum[c], bal_sq[c], bal_tsq[c], work[c], geo, beta,
+                         tau, nee_work[c])
+    return adj_sum, adj_sq, adj_tsq, bal_sum, bal_sq, bal_tsq, work, nee_work
