@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..instrument import crop_path_estimates
-from ..kernels.bidirectional import G_ON
-from ..kernels.path_fluorescence import run_path_chunks
+from ..kernels.bidirectional import G_ON, NW_CONNECTIONS, NW_NONZERO
+from ..kernels.path_fluorescence import N_PATH_NEE_WORK, NW_FORWARD_ONLY, run_path_chunks
 from ..lower import KernelInputs, emission_distributions, source_indices
 from ..result import DetectorSpectrum
 from ..runners import PER_CHUNK, Runner
@@ -61,7 +61,8 @@ class PathTally:
     light_tsq: np.ndarray = field(init=False)
     work: np.ndarray = field(init=False)
     nee_work: np.ndarray = field(init=False)
-    """The light side's NEE connections solved and non-zero (:mod:`simulator.kernels.bidirectional`'s counters)."""
+    """The light side's NEE connections solved, non-zero, and its escapes into a detector with NEE that NEE cannot
+    make (forward weight 1; :mod:`simulator.kernels.path_fluorescence`'s counters)."""
     nee_on: np.ndarray | None = None
     """Per detector, whether the light side makes NEE connections to it (:func:`simulator.planner.nee_policy`)."""
     stopping: dict | None = None
@@ -72,7 +73,7 @@ class PathTally:
         self.light_sum, self.light_sq = np.zeros(shape), np.zeros(shape)
         self.adj_tsq, self.light_tsq = np.zeros(self.n_detectors), np.zeros(self.n_detectors)
         self.work = np.zeros(2, dtype=np.int64)
-        self.nee_work = np.zeros(2, dtype=np.int64)
+        self.nee_work = np.zeros(N_PATH_NEE_WORK, dtype=np.int64)
 
     def add_chunks(self, raw: tuple, n_adjoint: np.ndarray, n_light: np.ndarray) -> None:
         adj_sum, adj_sq, adj_tsq, light_sum, light_sq, light_tsq, work, nee_work = raw
@@ -233,13 +234,19 @@ def result_fields(scene, ki: KernelInputs, tally: PathTally) -> dict:
     """The :class:`~simulator.result.SimulationResult` fields of a path tally: detector spectra (fluorescence
     only), the paths as ``photons``; no ledgers or fluorophore tallies (see :data:`PATH_NOTE`)."""
     paths = tally.adjoint_paths * ki.det_face.shape[0] + tally.light_paths
-    return {"ledger": {}, "ledger_stderr": {}, "energy_ledger": {}, "energy_ledger_stderr": {},
-            "detectors": detectors(scene, ki, tally),
-            "fluorophores": {},
-            "work": {"detector_side_paths_per_detector": float(tally.adjoint_paths),
-                     "light_side_paths": float(tally.light_paths),
-                     "collisions_per_path": float(tally.work.sum() / max(paths, 1))},
-            "warnings": [PATH_NOTE], "photons": paths, "chunks": tally.chunks}
+    out = {"ledger": {}, "ledger_stderr": {}, "energy_ledger": {}, "energy_ledger_stderr": {},
+           "detectors": detectors(scene, ki, tally),
+           "fluorophores": {},
+           "work": {"detector_side_paths_per_detector": float(tally.adjoint_paths),
+                    "light_side_paths": float(tally.light_paths),
+                    "collisions_per_path": float(tally.work.sum() / max(paths, 1))},
+           "warnings": [PATH_NOTE], "photons": paths, "chunks": tally.chunks}
+    if tally.nee_on is not None and tally.nee_on.any():
+        # only where some detector gets NEE: the others' results are unchanged
+        out["work"].update({"light_side_nee_connections": float(tally.nee_work[NW_CONNECTIONS]),
+                            "light_side_nee_nonzero": float(tally.nee_work[NW_NONZERO]),
+                            "light_side_forward_only_hits": float(tally.nee_work[NW_FORWARD_ONLY])})
+    return out
 
 
 def detectors(scene, ki: KernelInputs, tally: PathTally, bins: slice | None = None) -> dict[str, DetectorSpectrum]:

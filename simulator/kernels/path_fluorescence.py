@@ -168,6 +168,10 @@ S_DV = 16  # 3: the direction into it
 S_TRACK = 19  # 2: :func:`_fly_tracked`'s record of the flight
 S_ACC = 21  # nd: the emission's NEE-weighted detections per detector
 N_SCRATCH = 21
+NW_FORWARD_ONLY = 2
+"""The light side's NEE work counters: connections solved and non-zero (:mod:`.bidirectional`'s NW_CONNECTIONS,
+NW_NONZERO), and escapes into a detector with NEE that NEE cannot make (forward weight 1)."""
+N_PATH_NEE_WORK = 3
 
 
 @njit(**JIT)
@@ -203,11 +207,13 @@ def nee_at_vertex(geo, x, d_in, g, isotropic, mu_t, weight, beta, tau, state, sc
 
 
 @njit(**JIT)
-def escape_to_detectors(ki, geo, p, d, face, covered, isotropic, g, mu_t, m, weight, beta, tau, scr, hits, n_hits):
+def escape_to_detectors(ki, geo, p, d, face, covered, isotropic, g, mu_t, m, weight, beta, tau, scr, hits, n_hits,
+                        nee_work):
     """A light-side walk escaping at ``p`` along ``d`` through ``face``, last vertex in ``scr`` (see
     :func:`nee_at_vertex`): a detector without NEE records the forward hit ``weight`` in bin ``m`` (``hits``, as
     before NEE); one with NEE adds the MIS-weighted hit to the emission's accumulator (the weight of
-    :func:`simulator.kernels.bidirectional.escape_weight`, 1 for a path NEE cannot make)."""
+    :func:`simulator.kernels.bidirectional.escape_weight`, 1 for a path NEE cannot make: counted in
+    ``nee_work[NW_FORWARD_ONLY]``)."""
     for k in range(geo.shape[0]):
         if _detected(ki, k, p, d, face):
             if geo[k, G_ON] == 0.0:
@@ -218,8 +224,10 @@ def escape_to_detectors(ki, geo, p, d, face, covered, isotropic, g, mu_t, m, wei
                     hits[h, 2] = weight
                     n_hits[0] = h + 1
                 continue
-            wt, _made = escape_weight(geo, k, covered, scr[S_XV:S_XV + 3], scr[S_DV:S_DV + 3], g, isotropic, mu_t,
+            wt, made = escape_weight(geo, k, covered, scr[S_XV:S_XV + 3], scr[S_DV:S_DV + 3], g, isotropic, mu_t,
                                       p, tau, beta, scr[S_BOX:S_BOX + 4], scr[S_H:S_H + 3], scr[S_N:S_N + 3])
+            if not made:
+                nee_work[NW_FORWARD_ONLY] += 1
             scr[S_ACC + k] += weight * wt
 
 
@@ -497,7 +505,7 @@ def _emit_and_follow(ki, p, i, weight, state, hits, n_hits, work, geo, beta, tau
         if ev == EV_ESCAPED:
             covered = track[0] == 0.0 and (not ki.has_walls or track[1] == face)
             escape_to_detectors(ki, geo, p, d, face, covered, isotropic, g_m, mu_t_m, m, weight, beta, tau, scr,
-                                hits, n_hits)
+                                hits, n_hits, nee_work)
             break
         if ev != EV_COLLISION:
             break
@@ -747,7 +755,8 @@ def run_path_chunks(ki, states, n_adjoint, n_ballistic, emission_pdf, emission_c
     of :func:`simulator.estimators.bidirectional.nee_geometry`, NEE where ``G_ON`` is 1; the power heuristic's
     exponent; the connection roulette's threshold). Returns per chunk: detector-side sums (n, nd, nb), their
     squares, squares of the path band totals (n, nd), the same three for the light side, work counters (n, 2):
-    detector-side and light-side collisions, and the light side's NEE work (n, 2: connections solved, non-zero).
+    detector-side and light-side collisions, and the light side's NEE work (n, 3: connections solved, non-zero,
+    forward-only escapes).
     """
     n = states.shape[0]
     nd = ki.det_face.shape[0]
@@ -759,7 +768,7 @@ def run_path_chunks(ki, states, n_adjoint, n_ballistic, emission_pdf, emission_c
     bal_sq = np.zeros((n, nd, nb))
     bal_tsq = np.zeros((n, nd))
     work = np.zeros((n, 2), dtype=np.int64)
-    nee_work = np.zeros((n, 2), dtype=np.int64)
+    nee_work = np.zeros((n, N_PATH_NEE_WORK), dtype=np.int64)
     for c in prange(n):
         state = states[c].copy()
         for k in range(nd):
