@@ -1,11 +1,12 @@
 """path_fluorescence's time to 1% with and without the light side's NEE, side by side (issue 20).
 
 Runs the path estimator on bench/estimators.py's setups (the paper's cuvettes and their dilute limits, with the
-paper's detectors and ``side_cone``) and on bench/agreement.py's narrow edge scene (0.05 cm aperture, 5 degree
-cone), alternately in this tree and in a baseline tree (``--base DIR``: a checkout of main, used through
-PYTHONPATH), each run in a fresh process on one thread, ``--repeat`` times (median CPU time counts; the same seed
-gives the same errors). The time to 1% of a detector's band-integrated fluorescence is t (e / 0.01)^2, as in
-bench/estimators.py. The load average is printed before and after.
+paper's detectors and ``side_cone``), on bench/agreement.py's narrow edge scene (0.05 cm aperture, 5 degree
+cone) and, for the speed of scenes without NEE, on the dilute EGFP cuvette without ``side_cone``; alternately in
+this tree and in a baseline tree (``--base DIR``: a checkout of main, used through PYTHONPATH), each run in a
+fresh process on one thread, ``--repeat`` times (median CPU time counts; the same seed gives the same errors).
+The time to 1% of a detector's band-integrated fluorescence is t (e / 0.01)^2, as in bench/estimators.py. The
+load average is printed before and after.
 
 Usage: python bench/path_nee.py --base DIR [--paths N] [--repeat R] [--setups I,J,...]
 """
@@ -33,6 +34,10 @@ def setups() -> dict[str, dict]:
 
     out = dict(SETUPS)
     out["edge 3: 0.05 cm aperture, 5 deg cone"] = list(edge_scenes().values())[3]
+    # no detector with NEE: the light side runs as before (same random numbers, same result), so only its speed
+    no_nee = copy.deepcopy(SETUPS["EGFP 460 nm, 6e-6 M"])
+    no_nee["detectors"] = [d for d in no_nee["detectors"] if d["name"] != "side_cone"]
+    out["EGFP 460 nm, 6e-6 M, without side_cone (no NEE)"] = no_nee
     return out
 
 
