@@ -480,6 +480,33 @@ def _adjoint_chunk(ki, k, state, n_paths, emission_pdf, emission_cdf_mix, etendu
 
 
 @njit(**JIT)
+def _follow_forward(ki, p, d, m, weight, state, hits, n_hits, work):
+    """The analog walk at lambda_m from p along d to the detectors, every escape through one a hit of ``weight``
+    in bin m (the light side where no detector gets NEE)."""
+    nd = ki.det_face.shape[0]
+    mu_t_m = ki.mu_t[m]
+    p_s_m = ki.interact_cdf[m, 0]
+    g_m = ki.g[m]
+    region = REGION_MEDIUM
+    for _step in range(ki.max_interactions):
+        ev, region, face = _fly(ki, p, d, region, mu_t_m, state, ki.max_interface_streak)
+        if ev == EV_ESCAPED:
+            for k in range(nd):
+                if _detected(ki, k, p, d, face) and n_hits[0] < hits.shape[0]:
+                    h = n_hits[0]
+                    hits[h, 0] = k
+                    hits[h, 1] = m
+                    hits[h, 2] = weight
+                    n_hits[0] = h + 1
+            return
+        if ev != EV_COLLISION:
+            return
+        work[1] += 1
+        if not _scatter(d, p_s_m, g_m, state):
+            return
+
+
+@njit(**JIT)
 def _emit_and_follow(ki, p, i, weight, state, hits, n_hits, work, geo, beta, tau, scr, nee_work):
     """Emission by fluorophore i at p (isotropic, bin from its emission), followed at lambda_m to the detectors.
 
@@ -491,9 +518,17 @@ def _emit_and_follow(ki, p, i, weight, state, hits, n_hits, work, geo, beta, tau
     escapes, as before (the same random numbers where no detector has NEE).
     """
     d = np.empty(3)
-    track = scr[S_TRACK:S_TRACK + 2]
     m = sample_cdf(ki.emission_cdf[i], next_uniform(state))
     d[0], d[1], d[2] = sample_isotropic(next_uniform(state), next_uniform(state))
+    any_nee = False
+    for k in range(geo.shape[0]):
+        if geo[k, G_ON] != 0.0:
+            any_nee = True
+    if not any_nee:
+        # the walk as before NEE, written apart: the NEE bookkeeping cost scenes without it ~16% of their time
+        _follow_forward(ki, p, d, m, weight, state, hits, n_hits, work)
+        return
+    track = scr[S_TRACK:S_TRACK + 2]
     mu_t_m = ki.mu_t[m]
     p_s_m = ki.interact_cdf[m, 0]
     g_m = ki.g[m]
