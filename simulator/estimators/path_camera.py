@@ -32,12 +32,14 @@ same chunks (detector side) and light-side walk (their light side), as without c
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..camera import BLOCK_PX, camera_results_from_image, fluorescence_count_weights, image_groupings
 from ..compiling import compile_for
+from ..kernels.bidirectional import G_ON
 from ..kernels.path_camera import run_path_camera_chunks, run_pixel_rows
 from ..lower import KernelInputs
 from ..runners import PER_CHUNK, Runner
@@ -46,6 +48,7 @@ from ..seeding import chunk_states
 from ..stats import add_rows_in_order
 from ..stopping import StoppingRule
 from . import path_fluorescence as pf
+from .bidirectional import MIS_BETA, ROULETTE_TAU, nee_geometry
 from .driver import MAX_BATCH_BYTES, Progress, run_kernel
 from .light_tracing import Grouping
 
@@ -125,8 +128,8 @@ class PathCameraTally(pf.PathTally):
         self.image_n = np.zeros(2 * self.camera_cells)
 
     def add_camera_chunks(self, raw: tuple, n_adjoint: np.ndarray, n_light: np.ndarray) -> None:
-        self.add_chunks(raw[:7], n_adjoint, n_light)
-        rows = raw[7]
+        self.add_chunks(raw[:8], n_adjoint, n_light)
+        rows = raw[8]
         n = np.asarray(n_light, dtype=float)[:, None]
         add_rows_in_order(self.image, rows)
         add_rows_in_order(self.image_sq, rows * rows)
@@ -243,8 +246,10 @@ class _Rows:
 
 def run_path_camera(scene, ki: KernelInputs, *, photons: int, seed: int, chunk_photons: int, threads: int = 1,
                     progress: Progress | None = None, rule: StoppingRule | None = None,
-                    runner: Runner | None = None, batch_chunks: int | None = None) -> PathCameraTally:
-    """Run the path estimator on a scene with cameras (module docstring's budget)."""
+                    runner: Runner | None = None, batch_chunks: int | None = None, beta: float = MIS_BETA,
+                    tau: float = ROULETTE_TAU, nee: Sequence[bool] | None = None) -> PathCameraTally:
+    """Run the path estimator on a scene with cameras (module docstring's budget); the face detectors' light side
+    as :func:`simulator.estimators.path_fluorescence.run_path_fluorescence` (``beta``, ``tau``, ``nee``)."""
     nd, nb = ki.det_face.shape[0], ki.source_cdf.shape[0]
     pdf, cdf = pf.emission_sampling(ki)
     etendue = pf.etendue_factors(scene, ki)
@@ -257,6 +262,8 @@ def run_path_camera(scene, ki: KernelInputs, *, photons: int, seed: int, chunk_p
     cells = int(sum(int(np.prod(s)) for s in ki.cam_shape))
     groupings = {name: Grouping(reduce, groups) for name, (reduce, groups) in image_groupings(scene, ki).items()}
     tally = PathCameraTally(n_detectors=nd, n_bins=nb, camera_cells=cells, groupings=groupings)
+    geo = nee_geometry(scene, ki, nee)
+    tally.nee_on = geo[:, G_ON] != 0.0
     n_groups = sum(g.groups for g in groupings.values())
     bytes_per_chunk = 48 * max(1, nd) * nb + 1024 + 64 * cells + 32 * n_groups
     max_batch = max(threads, min(64 * threads, MAX_BATCH_BYTES // bytes_per_chunk))
@@ -268,7 +275,8 @@ def run_path_camera(scene, ki: KernelInputs, *, photons: int, seed: int, chunk_p
         return np.zeros_like(n), n.copy()
 
     tally.stopping = run_kernel(runner, run_path_camera_chunks,
-                                (ki, PER_CHUNK, PER_CHUNK, PER_CHUNK, pdf, cdf, etendue, tube), seed=seed,
+                                (ki, PER_CHUNK, PER_CHUNK, PER_CHUNK, pdf, cdf, etendue, tube, geo, float(beta),
+                                 float(tau)), seed=seed,
                                 per_chunk=split,
                                 add=lambda raw, part, a: tally.add_camera_chunks(raw, a[0][part], a[1][part]),
                                 photons=light_photons, chunk_photons=chunk_photons, threads=threads,

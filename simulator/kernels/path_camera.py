@@ -38,7 +38,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .boxes import entry_distance, exit_distance, interface, sample_azimuth
+from .boxes import entry_distance, interface, sample_azimuth
 from .camera_paths import film_ray, focus_factor
 from .codes import REGION_MEDIUM, REGION_WALL
 from .flags import JIT, JIT_PARALLEL
@@ -46,74 +46,40 @@ from .light_tracing import connect_to_lenses, count_escape, lens_geometry
 from .path_fluorescence import (
     EV_COLLISION,
     EV_ESCAPED,
-    EV_LOST,
     MAX_SEGMENTS,
+    N_PATH_NEE_WORK,
     RESERVOIR,
+    S_DV,
+    S_TRACK,
     _adjoint_chunk,
     _ballistic_emission,
-    _detected,
     _excite_walk,
     _first_scatter,
     _flush,
-    _glass,
+    _fly_tracked,
     _pick_emitter,
     _rescatter_from_light_side,
     _sample_beam,
     adjoint_score,
     emission_factor,
+    escape_to_detectors,
+    flush_emission,
+    nee_at_vertex,
+    nee_scratch,
 )
 from .rng import next_uniform
 from .sampling import rotate_direction_cs, sample_cdf, sample_hg_cos, sample_isotropic
-from .steps import STEP_CROSSED, STEP_ESCAPED, STEP_LOST, free_flight, leave_medium
 
 INV_4PI = 1.0 / (4.0 * math.pi)
 
 
 @njit(**JIT)
-def _fly_tracked(ki, p, d, region, mu_t, state, max_streak, track):
-    """:func:`.path_fluorescence._fly`, noting what light tracing's escape rule needs: ``track[0]`` set to 1 at a
-    Fresnel or total reflection, ``track[1]`` the face by which the photon last crossed into the glass."""
-    streak = 0
-    while True:
-        if region == REGION_MEDIUM:
-            t_b, axis = exit_distance(p, d, ki.inner_lo, ki.inner_hi)
-            s = free_flight(mu_t, state)
-            if s < t_b:
-                for a in range(3):
-                    p[a] += s * d[a]
-                return EV_COLLISION, region, -1
-            if axis < 0 or t_b == math.inf:
-                return EV_LOST, region, -1
-            step, face = leave_medium(p, d, t_b, axis, state, ki.inner_lo, ki.inner_hi, ki.n_medium, ki.n_wall,
-                                      ki.has_walls, ki.n_out)
-            if step == STEP_ESCAPED:
-                return EV_ESCAPED, region, face
-            if step == STEP_CROSSED:
-                region = REGION_WALL
-                track[1] = face
-            else:
-                track[0] = 1
-        else:
-            step, face = _glass(ki, p, d, state)
-            if step == STEP_LOST:
-                return EV_LOST, region, -1
-            if step == STEP_ESCAPED:
-                return EV_ESCAPED, region, face
-            if step == STEP_CROSSED:
-                region = REGION_MEDIUM
-            else:
-                track[0] = 1
-        streak += 1
-        if streak > max_streak:
-            return EV_LOST, region, -1
-
-
-@njit(**JIT)
-def _emit_and_follow_cam(ki, lens, box, p, i, weight, state, hits, n_hits, image, d, hbuf, nbuf, track, work):
+def _emit_and_follow_cam(ki, lens, box, p, i, weight, state, hits, n_hits, image, d, hbuf, nbuf, geo, beta, tau, scr,
+                         nee_work, work):
     """Emission by fluorophore i at p (isotropic, bin from its emission) of expected photons ``weight``, followed at
     lambda_m: next-event estimation to the lenses at the emission and at every scattering, the forward count at
-    escape of what the connections do not make, and the face detectors' hits (as :func:`_emit_and_follow`)."""
-    nd = ki.det_face.shape[0]
+    escape of what the connections do not make, and the face detectors as :func:`.path_fluorescence._emit_and_follow`
+    tallies them (bidirectional's NEE and MIS for those whose NEE is on, the walk's escapes for the others)."""
     m = sample_cdf(ki.emission_cdf[i], next_uniform(state))
     mu_t_m = ki.mu_t[m]
     p_s_m = ki.interact_cdf[m, 0]
@@ -121,40 +87,41 @@ def _emit_and_follow_cam(ki, lens, box, p, i, weight, state, hits, n_hits, image
     b = ki.out_bin[m]
     connect_to_lenses(lens, box, ki.cam_band, state, p, d, g_m, True, mu_t_m, b, True, image, hbuf, nbuf, weight)
     d[0], d[1], d[2] = sample_isotropic(next_uniform(state), next_uniform(state))
-    track[0] = 0
-    track[1] = -1
+    track = scr[S_TRACK:S_TRACK + 2]
+    nee_at_vertex(geo, p, d, g_m, True, mu_t_m, weight, beta, tau, state, scr, nee_work)
+    isotropic = True
     region = REGION_MEDIUM
     for _step in range(ki.max_interactions):
         ev, region, face = _fly_tracked(ki, p, d, region, mu_t_m, state, ki.max_interface_streak, track)
         if ev == EV_ESCAPED:
-            for k in range(nd):
-                if _detected(ki, k, p, d, face) and n_hits[0] < hits.shape[0]:
-                    h = n_hits[0]
-                    hits[h, 0] = k
-                    hits[h, 1] = m
-                    hits[h, 2] = weight
-                    n_hits[0] = h + 1
             # paths the connections made already: no reflection since the vertex, out through the face entered
-            if not (track[0] == 0 and (ki.has_walls == 0 or track[1] == face)):
+            covered = track[0] == 0.0 and (not ki.has_walls or track[1] == face)
+            escape_to_detectors(ki, geo, p, d, face, covered, isotropic, g_m, mu_t_m, m, weight, beta, tau, scr,
+                                hits, n_hits, nee_work)
+            if not covered:
                 count_escape(lens, ki.cam_band, p, d, b, True, image, weight)
-            return
+            break
         if ev != EV_COLLISION:
-            return
+            break
         work[1] += 1
         u = next_uniform(state)
         if u >= p_s_m:
-            return
+            break
+        for a in range(3):
+            scr[S_DV + a] = d[a]  # the direction into the collision, before the scattering turns d
         connect_to_lenses(lens, box, ki.cam_band, state, p, d, g_m, False, mu_t_m, b, True, image, hbuf, nbuf,
                           weight)
-        track[0] = 0
-        track[1] = -1
         cos_t = sample_hg_cos(g_m, u / p_s_m)
         cp, sp = sample_azimuth(state)
         d[0], d[1], d[2] = rotate_direction_cs(d[0], d[1], d[2], cos_t, cp, sp)
+        isotropic = False
+        nee_at_vertex(geo, p, scr[S_DV:S_DV + 3], g_m, False, mu_t_m, weight, beta, tau, state, scr, nee_work)
+    flush_emission(geo, m, scr, hits, n_hits)
 
 
 @njit(**JIT)
-def _light_camera_chunk(ki, lens, box, state, n_paths, tube_cm, out_sum, out_sq, out_tsq, image, work):
+def _light_camera_chunk(ki, lens, box, state, n_paths, tube_cm, out_sum, out_sq, out_tsq, image, work, geo, beta,
+                        tau, nee_work):
     """Light-side paths (:func:`.path_fluorescence._ballistic_chunk`'s sampling, the same families) whose emissions
     are followed by :func:`_emit_and_follow_cam` (cameras and face detectors)."""
     nf = ki.quantum_yield.shape[0]
@@ -171,8 +138,8 @@ def _light_camera_chunk(ki, lens, box, state, n_paths, tube_cm, out_sum, out_sq,
     q = np.empty(3)
     hbuf = np.empty(3)
     nbuf = np.empty(3)
-    track = np.zeros(2, dtype=np.int64)
     nd = ki.det_face.shape[0]
+    scr = nee_scratch(nd)
     hits = np.empty((3 * max(nd, 1), 3))
     n_hits = np.zeros(1, dtype=np.int64)
     det_acc = np.zeros(max(nd, 1))
@@ -187,8 +154,8 @@ def _light_camera_chunk(ki, lens, box, state, n_paths, tube_cm, out_sum, out_sq,
         total, scatter_total, ii = _ballistic_emission(ki, wx, mu_t_x, p_s_x, n_seg, seg_p, seg_d, seg_len, seg_w,
                                                        prob, state, p)
         if ii >= 0:
-            _emit_and_follow_cam(ki, lens, box, p, ii, total, state, hits, n_hits, image, de, hbuf, nbuf, track,
-                                 work)
+            _emit_and_follow_cam(ki, lens, box, p, ii, total, state, hits, n_hits, image, de, hbuf, nbuf, geo, beta,
+                                 tau, scr, nee_work, work)
         if scatter_total <= 0.0:
             continue
         collided, jj = _first_scatter(ki, wx, mu_t_x, p_s_x, n_seg, seg_p, seg_d, seg_len, seg_w, prob,
@@ -200,21 +167,23 @@ def _light_camera_chunk(ki, lens, box, state, n_paths, tube_cm, out_sum, out_sq,
             for a in range(3):
                 q[a] = p[a]
             _emit_and_follow_cam(ki, lens, box, q, ii, scatter_total * emit, state, hits, n_hits, image, de, hbuf,
-                                 nbuf, track, work)
+                                 nbuf, geo, beta, tau, scr, nee_work, work)
         if _rescatter_from_light_side(ki, wx, p_s_x, jj, seg_p, seg_d, tube_cm, y, d0, p, d):
             i, factor = _excite_walk(ki, p, d, wx, state, work)
             if i >= 0:
                 _emit_and_follow_cam(ki, lens, box, p, i, scatter_total * p_s_x * factor, state, hits, n_hits,
-                                     image, de, hbuf, nbuf, track, work)
+                                     image, de, hbuf, nbuf, geo, beta, tau, scr, nee_work, work)
     _flush(hits, n_hits, det_acc, out_sum, out_sq, out_tsq)
 
 
 @njit(**JIT_PARALLEL)
-def run_path_camera_chunks(ki, states, n_adjoint, n_light, emission_pdf, emission_cdf_mix, etendue_factors, tube_cm):
+def run_path_camera_chunks(ki, states, n_adjoint, n_light, emission_pdf, emission_cdf_mix, etendue_factors, tube_cm,
+                           geo, beta, tau):
     """Chunks of the path estimator in a scene with cameras: the face detectors' detector-side paths (as
     :func:`.path_fluorescence.run_path_chunks`) and light-side paths seen by the face detectors and the cameras.
 
-    Returns :func:`.path_fluorescence.run_path_chunks`'s seven outputs and, last, the per-chunk camera images
+    ``geo``, ``beta``, ``tau``: the face detectors' NEE, as :func:`.path_fluorescence.run_path_chunks`. Returns its
+    eight outputs and, last, the per-chunk camera images
     (n_chunks, 2 x camera cells) float64 by code ``2 * cell + fluoresced`` (fluorescence only), in expected photons.
     """
     n = states.shape[0]
@@ -231,6 +200,7 @@ def run_path_camera_chunks(ki, states, n_adjoint, n_light, emission_pdf, emissio
     bal_sq = np.zeros((n, nd, nb))
     bal_tsq = np.zeros((n, nd))
     work = np.zeros((n, 2), dtype=np.int64)
+    nee_work = np.zeros((n, N_PATH_NEE_WORK), dtype=np.int64)
     image = np.zeros((n, 2 * cells))
     lens, box = lens_geometry(ki)
     for c in prange(n):
@@ -239,8 +209,8 @@ def run_path_camera_chunks(ki, states, n_adjoint, n_light, emission_pdf, emissio
             _adjoint_chunk(ki, k, state, n_adjoint[c], emission_pdf, emission_cdf_mix, etendue_factors[k],
                            tube_cm, adj_sum[c, k], adj_sq[c, k], adj_tsq[c, k:k + 1], work[c])
         _light_camera_chunk(ki, lens, box, state, n_light[c], tube_cm, bal_sum[c], bal_sq[c], bal_tsq[c], image[c],
-                            work[c])
-    return adj_sum, adj_sq, adj_tsq, bal_sum, bal_sq, bal_tsq, work, image
+                            work[c], geo, beta, tau, nee_work[c])
+    return adj_sum, adj_sq, adj_tsq, bal_sum, bal_sq, bal_tsq, work, nee_work, image
 
 
 @njit(**JIT)
