@@ -107,3 +107,27 @@ def test_narrow_aperture_agrees_with_forward_and_reports_its_spread():
     z = (np.mean(totals) - fwd.fluorescence_total) / math.hypot(rms / math.sqrt(len(totals)),
                                                                 fwd.fluorescence_total_stderr)
     assert abs(z) < 4.0, z
+
+
+def test_narrow_aperture_beside_a_camera_keeps_nee(bidirectional):
+    """In a scene with a camera the light side's emission walk (simulator/kernels/path_camera.py) makes the same
+    NEE to the face detectors: 'pin' agrees with bidirectional per band and in total within 4 sigma, with a
+    reported error that is not collapsed."""
+    scene = _scene("path_fluorescence", 40_000, 3)
+    scene["detectors"] = [*scene["detectors"], {
+        "kind": "camera", "name": "cam", "position_cm": [4.0, 1.0, 0.5], "look_at_cm": [0.0, 0.0, 0.0],
+        "fov_deg": 25.0, "pixels": [8, 8], "lens_radius_cm": 0.5}]
+    path = simulate(scene, threads=1)
+    items = {i.effect: i.modelled for i in path.plan.items if "next-event" in i.effect}
+    assert items["light side's next-event estimation to detector 'pin'"] is True
+    assert path.work["light_side_nee_connections"] > 0
+    b, sb = _bands(bidirectional.detectors["pin"])
+    p, sp = _bands(path.detectors["pin"])
+    lit = b > 0.01 * b.max()
+    z = (p[lit] - b[lit]) / np.hypot(sp[lit], sb[lit])
+    assert lit.sum() >= 4 and np.all(np.abs(z) < 4.0), z
+    pd, bd = path.detectors["pin"], bidirectional.detectors["pin"]
+    zt = (pd.fluorescence_total - bd.fluorescence_total) / math.hypot(pd.fluorescence_total_stderr,
+                                                                      bd.fluorescence_total_stderr)
+    assert abs(zt) < 4.0 and 0.0 < pd.fluorescence_total_stderr < 0.2 * pd.fluorescence_total, zt
+    assert path.cameras["cam"].counts.sum() > 0
