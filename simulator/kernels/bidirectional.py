@@ -332,9 +332,26 @@ def connect_one(geo, k, q, state, x, d_in, g, isotropic, mu_t, b, fluoresced, em
     """NEE from the vertex at ``x`` to detector ``k``, whose connection survived the roulette with probability
     ``q``: one point uniform on its :func:`nee_region`, the MIS-weighted estimate added to the photon's buffers;
     returns the updated count of touched bins."""
-    value, made = nee_value(geo, k, q, state, x, d_in, g, isotropic, mu_t, beta, y, box, hbuf, nbuf, nee_work)
-    if not made:
+    # nee_value's arithmetic, written out: calling it (a tuple return) cost the walk with NEE 1.1-2.8% per photon
+    # (bench/bidirectional_cost.py, session 8)
+    area = nee_region(geo, k, x, box)
+    if area <= 0.0:
         return nt
+    a = int(geo[k, G_AXIS])
+    c1 = (a + 1) % 3
+    c2 = (a + 2) % 3
+    y[a] = geo[k, G_P_OUT]
+    y[c1] = box[0] + next_uniform(state) * (box[1] - box[0])
+    y[c2] = box[2] + next_uniform(state) * (box[3] - box[2])
+    if not in_aperture(geo, k, y):
+        return nt
+    nee_work[NW_CONNECTIONS] += 1
+    f = detector_connection(geo, k, x, d_in, g, isotropic, mu_t, y, hbuf, nbuf)
+    if f <= 0.0:
+        return nt
+    nee_work[NW_NONZERO] += 1
+    p_nee = q / area
+    value = mis_weight(p_nee, f, beta) * f / p_nee
     mis[k, MIS_NEE] += value
     return add_detected(k, b, value, fluoresced, emitter, buf, tot, by_em, mark, touched, nt)
 
