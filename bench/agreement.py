@@ -557,9 +557,9 @@ def camera_scene(k: int, seed: int) -> dict:
     return raw
 
 
-def camera_blocks(cam) -> tuple[np.ndarray, np.ndarray]:
+def camera_blocks(cam, fluorescence: bool = False) -> tuple[np.ndarray, np.ndarray]:
     n = cam.launched_photons
-    counts = cam.counts.sum(axis=2)
+    counts = (cam.fluorescence_counts if fluorescence else cam.counts).sum(axis=2)
     h, w = counts.shape
     hh, ww = -(-h // 8) * 8, -(-w // 8) * 8
     pad = np.zeros((hh, ww))
@@ -596,21 +596,27 @@ def camera_report(label: str, raw: dict, k: int, args, out: dict, timing: dict) 
             out.setdefault("nan", []).append((label, est))
             continue
         images[est] = c
+        # path_fluorescence estimates the fluorescence only: it is compared with forward's fluorescence
+        fl = est == "path_fluorescence"
+        fb, f_se = camera_blocks(f, fluorescence=fl)
         ok = fb >= 150
         zb = (c.block_counts[ok] - fb[ok] / f.launched_photons) / np.hypot(c.block_counts_stderr[ok], f_se[ok])
         out["camera_block"].extend((float(z), label, est) for z in zb)
         worst = zb[np.argmax(np.abs(zb))] if zb.size else math.nan
         cells = [f"  {est} {r['photons']} ph: blocks {ok.sum()} worst {worst:+.2f} "
                  f"spread {zb.std() if zb.size > 1 else 0:.2f}"]
-        for a, s in (("total", "total_stderr"), ("fluorescence_total", "fluorescence_total_stderr"),
-                     ("energy_fraction", "energy_fraction_stderr")):
+        pairs = ((("fluorescence_total", "fluorescence_total_stderr"),) if fl else
+                 (("total", "total_stderr"), ("fluorescence_total", "fluorescence_total_stderr"),
+                  ("energy_fraction", "energy_fraction_stderr")))
+        for a, s in pairs:
             z = zscore(getattr(c, a), getattr(c, s), getattr(f, a), getattr(f, s))
             if getattr(f, a) * f.launched_photons >= args.min_counts or a == "energy_fraction":
                 out["camera_total"].append((z, label, f"{est}.{a}"))
             cells.append(f"{a} {z:+.2f}")
         widths = np.diff(f.band_edges_nm)
-        bf, bc = np.asarray(f.photons_per_nm) * widths, np.asarray(c.photons_per_nm) * widths
-        se = np.hypot(f.photons_per_nm_stderr, c.photons_per_nm_stderr) * widths
+        per_nm = "fluorescence_photons_per_nm" if fl else "photons_per_nm"
+        bf, bc = np.asarray(getattr(f, per_nm)) * widths, np.asarray(getattr(c, per_nm)) * widths
+        se = np.hypot(getattr(f, per_nm + "_stderr"), getattr(c, per_nm + "_stderr")) * widths
         okb = (bf * f.launched_photons >= 200) & (se > 0)
         zband = (bc - bf)[okb] / se[okb]
         out["camera_band"].extend((float(z), label, est) for z in zband)

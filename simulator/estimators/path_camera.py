@@ -31,6 +31,7 @@ same chunks (detector side) and light-side walk (their light side), as without c
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -274,6 +275,9 @@ def run_path_camera(scene, ki: KernelInputs, *, photons: int, seed: int, chunk_p
             return n_adj, np.maximum(n - n_adj * nd, 0)
         return np.zeros_like(n), n.copy()
 
+    if rule is not None and rule.time_budget_s is not None and pixel_paths > 0:
+        # the pixel side runs after the light side: half the time budget for each
+        rule = dataclasses.replace(rule, time_budget_s=rule.time_budget_s / 2.0)
     tally.stopping = run_kernel(runner, run_path_camera_chunks,
                                 (ki, PER_CHUNK, PER_CHUNK, PER_CHUNK, pdf, cdf, etendue, tube, geo, float(beta),
                                  float(tau)), seed=seed,
@@ -282,6 +286,10 @@ def run_path_camera(scene, ki: KernelInputs, *, photons: int, seed: int, chunk_p
                                 photons=light_photons, chunk_photons=chunk_photons, threads=threads,
                                 max_batch=max_batch, error=lambda: pf.path_error(tally, rule), rule=rule,
                                 batch_chunks=batch_chunks, progress=progress)
+    if rule is not None and rule.adaptive:
+        # the pixel side cannot stop part-way (each pixel needs its own samples), so an adaptive run gives it the
+        # light side's share of what ran: as many paths as the light side's photons, half the budget each
+        pixel_paths = min(pixel_paths, tally.adjoint_paths * nd + tally.light_paths)
     tally.pixel = run_pixel_side(scene, ki, paths=pixel_paths, seed=seed, threads=threads)
     return tally
 

@@ -277,3 +277,16 @@ def test_dilute_scattering_cuvette_agrees_with_light_tracing():
     # the pixel side carries little here (0.45% measured: with cameras the tube is 10% of the smallest inner
     # dimension, 3 mean free paths), but it is run and adds
     assert pf.work["camera_pixel_side_share"] > 0.0 and pf.work["pixel_side_paths"] > 0
+
+
+def test_time_budget_bounds_the_pixel_side():
+    """With a time budget and far more photons than it allows, the pixel side (which cannot stop part-way) gets
+    as many paths as the light side ran, not half of ``photons`` (bench/agreement.py's camera runs once asked for
+    5e8 pixel paths here)."""
+    scene = _cuvette(10**9, "path_fluorescence", 21)
+    scene["time_budget_s"] = 1.0
+    r = simulate(scene, threads=1)
+    assert r.stopping.reason == "time_budget"
+    pixel = int(r.work["pixel_side_paths"])
+    assert 0 < pixel <= r.provenance.photons - pixel < 10**8
+    assert r.cameras["cam"].fluorescence_total > 0
