@@ -56,6 +56,30 @@ class Grouping:
         add_rows_in_order(self.xn, part * n)
 
 
+def add_image_chunks(tally, rows: np.ndarray, n_photons: np.ndarray) -> None:
+    """Add per-chunk camera images ``rows`` (chunks, cells) of ``n_photons`` photons each to a tally's moments
+    (``image``, ``image_sq``, ``image_n``, ``n_sq`` and its ``groupings``), rows in chunk order."""
+    n = np.asarray(n_photons, dtype=float)[:, None]
+    add_rows_in_order(tally.image, rows)
+    add_rows_in_order(tally.image_sq, rows * rows)
+    add_rows_in_order(tally.image_n, rows * n)
+    for g in tally.groupings.values():
+        g.add(rows, n)
+    tally.n_sq = float(np.add.accumulate(np.concatenate(([tally.n_sq], n[:, 0] ** 2)))[-1])
+
+
+def chunk_spread_stderr(total: np.ndarray, sq: np.ndarray, xn: np.ndarray, n_sq: float, big_n: float,
+                        chunks: int) -> np.ndarray:
+    """Standard error of ``total / N`` from the moments of ``chunks`` per-chunk sums (module docstring): their
+    total, sum of squares ``sq``, sum of products with the chunk's photons ``xn``, and ``n_sq`` = sum of the
+    chunks' photons squared; NaN below two chunks."""
+    if chunks < 2 or big_n == 0:
+        return np.full_like(total, np.nan)
+    m = total / big_n
+    ss = sq - 2.0 * m * xn + m * m * n_sq
+    return np.sqrt(np.maximum(ss, 0.0) * chunks / (chunks - 1)) / big_n
+
+
 @dataclass
 class LightTally(forward.Tally):
     """A forward tally plus the light-traced camera images and the moments of their per-chunk values."""
@@ -76,24 +100,11 @@ class LightTally(forward.Tally):
 
     def add_chunks(self, raw: tuple, n_photons: np.ndarray) -> None:
         super().add_chunks(raw[:14], n_photons)
-        rows = raw[14]
-        n = np.asarray(n_photons, dtype=float)[:, None]
-        add_rows_in_order(self.image, rows)
-        add_rows_in_order(self.image_sq, rows * rows)
-        add_rows_in_order(self.image_n, rows * n)
-        for g in self.groupings.values():
-            g.add(rows, n)
-        self.n_sq = float(np.add.accumulate(np.concatenate(([self.n_sq], n[:, 0] ** 2)))[-1])
+        add_image_chunks(self, raw[14], n_photons)
 
     def stderr(self, total: np.ndarray, sq: np.ndarray, xn: np.ndarray) -> np.ndarray:
         """Standard error of ``total / N`` from the per-chunk moments (module docstring)."""
-        big_n = float(self.photons)
-        c = self.chunks
-        if c < 2 or big_n == 0:
-            return np.full_like(total, np.nan)
-        m = total / big_n
-        ss = sq - 2.0 * m * xn + m * m * self.n_sq
-        return np.sqrt(np.maximum(ss, 0.0) * c / (c - 1)) / big_n
+        return chunk_spread_stderr(total, sq, xn, self.n_sq, float(self.photons), self.chunks)
 
     def group(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """Per-photon means of a grouping and their standard errors."""

@@ -46,12 +46,11 @@ from ..lower import KernelInputs
 from ..runners import PER_CHUNK, Runner
 from ..runners.threads import run_chunk_parts
 from ..seeding import chunk_states
-from ..stats import add_rows_in_order
 from ..stopping import StoppingRule
 from . import path_fluorescence as pf
 from .bidirectional import MIS_BETA, ROULETTE_TAU, nee_geometry
 from .driver import MAX_BATCH_BYTES, Progress, run_kernel
-from .light_tracing import Grouping
+from .light_tracing import Grouping, add_image_chunks, chunk_spread_stderr
 
 PIXEL_STREAM = 2**41
 """First spawn key of the pixel rows' generators (one per image row of every camera, in camera order): beyond
@@ -130,25 +129,12 @@ class PathCameraTally(pf.PathTally):
 
     def add_camera_chunks(self, raw: tuple, n_adjoint: np.ndarray, n_light: np.ndarray) -> None:
         self.add_chunks(raw[:8], n_adjoint, n_light)
-        rows = raw[8]
-        n = np.asarray(n_light, dtype=float)[:, None]
-        add_rows_in_order(self.image, rows)
-        add_rows_in_order(self.image_sq, rows * rows)
-        add_rows_in_order(self.image_n, rows * n)
-        for g in self.groupings.values():
-            g.add(rows, n)
-        self.n_sq = float(np.add.accumulate(np.concatenate(([self.n_sq], n[:, 0] ** 2)))[-1])
+        add_image_chunks(self, raw[8], n_light)
 
     def light_stderr(self, total: np.ndarray, sq: np.ndarray, xn: np.ndarray) -> np.ndarray:
         """Standard error of ``total / N`` (N light-side paths) from the per-chunk moments (light tracing's
         formula)."""
-        big_n = float(self.light_paths)
-        c = self.chunks
-        if c < 2 or big_n == 0:
-            return np.full_like(total, np.nan)
-        m = total / big_n
-        ss = sq - 2.0 * m * xn + m * m * self.n_sq
-        return np.sqrt(np.maximum(ss, 0.0) * c / (c - 1)) / big_n
+        return chunk_spread_stderr(total, sq, xn, self.n_sq, float(self.light_paths), self.chunks)
 
 
 def pixel_rows(scene, ki: KernelInputs) -> list[tuple[int, int, int, int]]:
