@@ -45,6 +45,7 @@ from ..kernels.path_camera import run_path_camera_chunks, run_pixel_rows
 from ..lower import KernelInputs
 from ..runners import PER_CHUNK, Runner
 from ..runners.threads import run_chunk_parts
+from ..scene import PATH_CAMERA_MIN_PER_PIXEL
 from ..seeding import chunk_states
 from ..stopping import StoppingRule
 from . import path_fluorescence as pf
@@ -275,7 +276,10 @@ def run_path_camera(scene, ki: KernelInputs, *, photons: int, seed: int, chunk_p
     if rule is not None and rule.adaptive:
         # the pixel side cannot stop part-way (each pixel needs its own samples), so an adaptive run gives it the
         # light side's share of what ran: as many paths as the light side's photons, half the budget each
-        pixel_paths = min(pixel_paths, tally.adjoint_paths * nd + tally.light_paths)
+        # (but never fewer than the scene's minimum per pixel, which validation guaranteed photons // 2 holds:
+        # a pixel without its own samples would leave its family out of the image)
+        floor = PATH_CAMERA_MIN_PER_PIXEL * sum(c.pixels[0] * c.pixels[1] for c in scene.cameras)
+        pixel_paths = min(pixel_paths, max(tally.adjoint_paths * nd + tally.light_paths, floor))
     tally.pixel = run_pixel_side(scene, ki, paths=pixel_paths, seed=seed, threads=threads)
     return tally
 

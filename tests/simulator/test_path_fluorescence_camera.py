@@ -289,4 +289,5 @@ def test_time_budget_bounds_the_pixel_side():
     assert r.stopping.reason == "time_budget"
     pixel = int(r.work["pixel_side_paths"])
     assert 0 < pixel <= r.provenance.photons - pixel < 10**8
+    assert r.work["pixel_side_paths_per_pixel"] >= 2  # every pixel keeps its own samples (and their error)
     assert r.cameras["cam"].fluorescence_total > 0
